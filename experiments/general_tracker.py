@@ -10,18 +10,24 @@ on references it never saw. ``python -m experiments.general_tracker [--out runs/
 2. Training: :func:`uavjax.runner.run_training` of ``td3_lstm_bc`` on :data:`TRAIN_ENV` (behaviour
    cloning, then the TD3+BC-regularised online phase), ``OUT/td3_lstm_bc/seed_<i>/``.
 3. Evaluation (:func:`experiments.matrix.evaluate_matrix`, no disturbance, from rest, dt 0.1, 200
-   steps): every family's held-out reference and default reference, the policy (mean ± std over seeds)
-   beside the observation-only PD, the oracle PD and the optimal-control limit. Acceptance: overall
-   position MAE within ``--tolerance`` (1.5) × the observation-only PD on every held-out reference.
-   Written to ``OUT/general_tracker.md`` and ``OUT/general_tracker.json`` and printed.
+   steps): every family's ``test``, ``validation`` and ``default`` reference
+   (:data:`uavjax.envs.reference_distribution.EVALUATION_REFERENCES`), the policy (mean ± std over
+   seeds) beside the observation-only PD, the oracle PD and the optimal-control limit. The
+   ``validation`` references are the ones the training settings were tuned on; the ``test`` ones were
+   fixed afterwards and never tuned on. Acceptance: overall position MAE within ``--tolerance`` (1.5) ×
+   the observation-only PD on every ``test`` reference (all outside the training support). Written
+   to ``OUT/general_tracker.md`` and ``OUT/general_tracker.json`` and printed.
 
 Resumable: the expert file is reused when its settings match, and the training resumes from the
 runner's checkpoints (``--no-resume`` starts over; ``--overwrite`` replaces a training of other
-settings); a finished training is only re-evaluated.
+settings); a finished training is only re-evaluated. ``--evaluate-only`` skips the expert and the
+training altogether and evaluates the policies saved in ``OUT/td3_lstm_bc/seed_<i>/policy`` (they must
+exist, one per seed, trained with the configuration the arguments describe).
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -75,8 +81,6 @@ def collect_expert(out: Path, episodes: int, noise: float, seed: int, log=print)
 
 
 def _env_dict(env: EnvConfig) -> dict:
-    import dataclasses
-
     d = dataclasses.asdict(env)
     d["trajectory_params"] = dict(env.trajectory_params)
     return d
@@ -96,9 +100,14 @@ def _training_time(out: Path, result) -> dict:
     return timing
 
 
+ACCEPTANCE_SET = "test"
+"""The evaluation set the acceptance is judged on (never used to choose a training setting)."""
+
+
 def acceptance(result: dict, row: str = "td3_lstm_bc", tolerance: float = 1.5) -> list[dict]:
     """Per reference of a matrix result: the policy's and the PD rows' overall position MAE, the ratio
-    to the observation-only PD, whether it is held out (outside the training support) and passes."""
+    to the observation-only PD, its evaluation set (``default``, ``validation``, ``test``: the part of
+    the name after ``/``), whether it is held out (outside the training support) and passes."""
     from uavjax.envs.reference_distribution import in_training_support
 
     lines = []
@@ -108,6 +117,7 @@ def acceptance(result: dict, row: str = "td3_lstm_bc", tolerance: float = 1.5) -
         policy, pd = get(row), get("pd_observation")["mean"]
         ratio = policy["mean"] / pd
         lines.append({"reference": name, "family": ref["family"], "params": ref["params"],
+                      "set": name.rsplit("/", 1)[-1],
                       "held_out": not in_training_support(ref["family"], ref["params"]),
                       "policy_mean": policy["mean"], "policy_std": policy["std"],
                       "policy_per_seed": policy["per_seed"], "pd_observation": pd,
@@ -133,6 +143,24 @@ def table(lines: list[dict], tolerance: float = 1.5, seeds: int = 1) -> str:
     return "\n".join(out) + "\n"
 
 
+def _saved_policies_problem(dirs: list[Path], config, seeds: int) -> str | None:
+    """Why the saved policies ``dirs`` are not ``seeds`` policies trained with ``config`` (``None``:
+    they are)."""
+    from uavjax.config import TrainConfig
+
+    found = [d.parent.name for d in dirs]
+    wanted = [f"seed_{i}" for i in range(seeds)]
+    if found != wanted:
+        return f"expected saved policies {wanted}, found {found}"
+    for d in dirs:
+        saved = TrainConfig.from_dict(json.loads((d / "policy.json").read_text())["train_config"])
+        if saved != config:
+            diff = {k: (v, getattr(config, k)) for k, v in dataclasses.asdict(saved).items()
+                    if v != dataclasses.asdict(config)[k]}
+            return f"{d} was trained with another configuration (saved, asked): {diff}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m experiments.general_tracker",
                                 description=__doc__.split("\n\n")[0])
@@ -151,51 +179,73 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-resume", action="store_true", help="start the training over")
     p.add_argument("--overwrite", action="store_true",
                    help="replace a training of another configuration in OUT/td3_lstm_bc/")
+    p.add_argument("--evaluate-only", action="store_true",
+                   help="no expert collection and no training: evaluate the saved policies of "
+                        "OUT/td3_lstm_bc/seed_<i>/policy (checked against this configuration)")
     args = p.parse_args(argv)
 
     from experiments import matrix
     from uavjax.config import TrainConfig
-    from uavjax.runner import run_training
 
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     out = args.out
-    expert = collect_expert(out, args.expert_episodes, args.expert_noise, args.expert_seed, log)
     config = TrainConfig(algorithm="td3_lstm_bc", env=TRAIN_ENV, episodes=args.episodes,
                          bc_steps=args.bc_steps, bc_batch_size=args.bc_batch_size, bc_lr=args.bc_lr,
                          lstm_size=args.lstm_size, actor_hidden=tuple(args.actor_hidden),
                          chunk_rounds=max(1, min(4, args.episodes // 32)))
-    t = time.perf_counter()
-    result = run_training(config, args.seeds, out, expert=expert, resume=not args.no_resume,
-                          overwrite=args.overwrite)
-    wall = time.perf_counter() - t
-    if not result.complete:
-        log("[general] training did not complete")
-        return 1
-    timing = _training_time(out, result)
+    if args.evaluate_only:
+        policies = matrix.discover_policies(out, ["td3_lstm_bc"])
+        problem = _saved_policies_problem(policies.get("td3_lstm_bc", []), config, args.seeds)
+        timing_path = out / "training_time.json"
+        if problem is None and not timing_path.exists():
+            problem = f"{timing_path} is missing"
+        if problem is not None:
+            log(f"[general] --evaluate-only: {problem}")
+            return 2
+        seeds = list(range(args.seeds))
+        timing = json.loads(timing_path.read_text())
+        this_call = "not retrained: evaluation only"
+    else:
+        from uavjax.runner import run_training
 
-    policies = matrix.discover_policies(out, ["td3_lstm_bc"])
+        expert = collect_expert(out, args.expert_episodes, args.expert_noise, args.expert_seed, log)
+        t = time.perf_counter()
+        result = run_training(config, args.seeds, out, expert=expert, resume=not args.no_resume,
+                              overwrite=args.overwrite)
+        wall = time.perf_counter() - t
+        if not result.complete:
+            log("[general] training did not complete")
+            return 1
+        timing = _training_time(out, result)
+        seeds = list(result.seeds)
+        this_call = f"this call {wall:.0f} s"
+        policies = matrix.discover_policies(out, ["td3_lstm_bc"])
+
     names = [n for n, _, _ in matrix.references()]
-    names = [n for n in names if n.endswith("held_out")] + [n for n in names if n.endswith("default")]
+    names = [n for kind in ("test", "validation", "default") for n in names if n.endswith("/" + kind)]
     res = matrix.evaluate_matrix(policies, TRAIN_ENV, reference_names=names, disturbance_names=["none"],
                                  log=log)
     lines = acceptance(res, tolerance=args.tolerance)
-    held = [line for line in lines if line["held_out"]]
-    ok = all(line["passes"] for line in held)
+    judged = [line for line in lines if line["set"] == ACCEPTANCE_SET]
+    ok = bool(judged) and all(line["passes"] and line["held_out"] for line in judged)
     text = (f"General tracker: TD3-LSTM-BC (LSTM {args.lstm_size}, head {tuple(args.actor_hidden)}), "
             f"{args.seeds} seed(s), {args.bc_steps} BC updates (batch "
             f"{args.bc_batch_size}, lr {args.bc_lr:g}) on {args.expert_episodes} PD-expert episodes of the "
             f"training distribution, then {args.episodes} online episodes per seed. Training: compile "
-            f"{timing['compile']:.0f} s, run {timing['run']:.0f} s (this call {wall:.0f} s). Evaluation "
+            f"{timing['compile']:.0f} s, run {timing['run']:.0f} s ({this_call}). Evaluation "
             "from rest, dt 0.1, 200 steps, no disturbance; overall position MAE (m, 5 decimals: the "
-            "random_smooth figures are below a millimetre).\n\n"
+            "random_smooth figures are below a millimetre). The training settings were tuned on the "
+            "validation references; the test references were never tuned on.\n\n"
             + table(lines, args.tolerance, len(policies["td3_lstm_bc"]))
-            + f"\nAcceptance (≤ {args.tolerance:g}× the observation-only PD on every held-out reference): "
+            + f"\nAcceptance (≤ {args.tolerance:g}× the observation-only PD on every {ACCEPTANCE_SET} "
+            "reference): "
             + ("met" if ok else "NOT met: " + ", ".join(f"{line['reference']} {line['ratio']:.2f}×"
-                                                       for line in held if not line["passes"])) + "\n")
+                                                       for line in judged if not line["passes"])) + "\n")
     (out / "general_tracker.md").write_text(text)
     (out / "general_tracker.json").write_text(json.dumps(
-        {"config": config.to_dict(), "seeds": list(result.seeds), "timing_seconds": timing,
-         "lines": lines, "accepted": ok, "matrix": res}, indent=1, default=str))
+        {"config": config.to_dict(), "seeds": seeds, "timing_seconds": timing,
+         "acceptance_set": ACCEPTANCE_SET, "lines": lines, "accepted": ok, "matrix": res}, indent=1,
+        default=str))
     print(text)
     return 0
 

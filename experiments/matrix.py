@@ -9,9 +9,9 @@
   the **noise-free limit for the reference**, from rest, without any disturbance: the same figure in
   every disturbance column.
 * **References**: every family of :data:`uavjax.envs.reference_distribution.MIXTURE_MEMBERS` with its
-  default parameters and with the held-out parameters of
+  default parameters and with the held-out ``validation`` and ``test`` parameters of
   :data:`~uavjax.envs.reference_distribution.EVALUATION_REFERENCES` (``--references`` picks some, e.g.
-  ``spiral/default helix/held_out``).
+  ``spiral/default helix/test``).
 * **Disturbances** (:data:`DISTURBANCES`; ``--disturbances`` picks some): none, the paper's action
   noise σ 0.5, observation noise, wind (constant + a gust), a one-step actuator delay, an actuator gain
   error drawn per episode. Random ones are averaged over ``--noise-seeds`` episodes (keys
@@ -106,7 +106,8 @@ def base_env(train_env: EnvConfig) -> EnvConfig:
 
 
 def references(selection: Sequence[str] | None = None) -> list[tuple[str, str, dict]]:
-    """``[(name, family, params)]``: ``family/default`` and ``family/held_out`` for every family."""
+    """``[(name, family, params)]``: ``family/default``, ``family/validation`` and ``family/test`` for
+    every family (:func:`~uavjax.envs.reference_distribution.evaluation_references`)."""
     from uavjax.envs.reference_distribution import evaluation_references
 
     refs = evaluation_references()
@@ -352,8 +353,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run", type=Path, required=True,
                         help="run directory with <algorithm>/seed_<i>/policy/ (a sweep or a training)")
     parser.add_argument("--references", nargs="+", default=None,
-                        help="e.g. spiral/default helix/held_out (default: every family, default and "
-                             "held-out)")
+                        help="e.g. spiral/default helix/test (default: every family, default, "
+                             "validation and test)")
     parser.add_argument("--disturbances", nargs="+", default=None, choices=list(DISTURBANCES),
                         help="default: all")
     parser.add_argument("--algorithms", nargs="+", default=None, choices=list(ALGORITHM_ORDER))

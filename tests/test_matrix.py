@@ -18,7 +18,7 @@ from uavjax.limit import optimal_control_limit
 from uavjax.policy import load_policy, save_policy
 
 STEPS = 20
-REFS = ["spiral/default", "waypoints/held_out"]
+REFS = ["spiral/default", "waypoints/test"]
 DISTS = ["none", "action_noise"]
 
 
@@ -75,10 +75,10 @@ def test_cells_agree_with_direct_evaluations(run_dir, result):
     got = cells["td3"]["spiral/default"]["none"]["position_mae"]["per_seed"][1]
     assert got == pytest.approx(direct["position"]["mae"]["overall"], rel=1e-5)
     # The limit row is the optimal-control limit of the plain reference.
-    held = dict(matrix.references(["waypoints/held_out"])[0][2])
+    held = dict(matrix.references(["waypoints/test"])[0][2])
     task = env.replace(trajectory="waypoints", trajectory_params=tuple(held.items()))
     l1 = optimal_control_limit(task, objective="l1").metrics["position"]["mae"]["overall"]
-    assert cells["limit"]["waypoints/held_out"]["action_noise"]["position_mae"]["mean"] == pytest.approx(l1)
+    assert cells["limit"]["waypoints/test"]["action_noise"]["position_mae"]["mean"] == pytest.approx(l1)
     # Under action noise the figures differ from the undisturbed ones; PD beats an untrained actor.
     pd = cells["pd_observation"]["spiral/default"]
     assert pd["action_noise"]["position_mae"]["mean"] != pd["none"]["position_mae"]["mean"]

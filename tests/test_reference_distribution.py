@@ -1,7 +1,8 @@
 """The mixture reference family and the training distribution of uavjax.envs.reference_distribution:
 the mixture equals each member, draws stay in the documented training ranges (never in a held-out
-interval), the held-out evaluation references are outside the training support, and the env draws a
-fresh reference per reset only when asked to."""
+interval), the validation and test evaluation references are outside the training support (and the
+test ones differ from the validation ones), and the env draws a fresh reference per reset only when
+asked to."""
 from __future__ import annotations
 
 import math
@@ -62,13 +63,31 @@ def test_training_draws_stay_in_the_training_ranges_and_out_of_the_held_out_inte
     assert len(np.unique(draws["random_smooth.seed"])) > n - 10
 
 
-def test_held_out_references_are_outside_the_training_support():
+def test_validation_and_test_references_are_outside_the_training_support():
+    assert len(REFS) == len(rd.MIXTURE_MEMBERS) * len(rd.EVALUATION_SETS) == 18
     for name, family, params in REFS:
         inside = rd.in_training_support(family, params)
-        if name.endswith("held_out") or family in ("spiral", "figure8", "waypoints"):
+        if not name.endswith("/default") or family in ("spiral", "figure8", "waypoints"):
             assert not inside, name
         else:
             assert inside, name                                        # circle/helix/random_smooth defaults
+    with pytest.raises(ValueError, match="evaluation set"):
+        rd.evaluation_references(("held_out",))
+
+
+def test_every_test_reference_is_held_out_and_differs_from_its_validation_reference():
+    tests = {family: params for _, family, params in rd.evaluation_references(("test",))}
+    validation = {family: params for _, family, params in rd.evaluation_references(("validation",))}
+    assert set(tests) == set(validation) == set(rd.MIXTURE_MEMBERS)
+    for family, params in tests.items():
+        assert not rd.in_training_support(family, params), family
+        # Every parameter the distribution holds out is strictly inside its held-out interval ...
+        for name, (lo, hi) in rd.HELD_OUT_INTERVALS[family].items():
+            assert lo < params[name] < hi, (family, name)
+        # ... and differs from the validation reference's (a new value, not the tuned-on one).
+        for name in rd.HELD_OUT_INTERVALS[family]:
+            assert params[name] != validation[family][name], (family, name)
+        assert params != validation[family], family
 
 
 def test_env_draws_a_reference_per_reset_only_with_the_training_distribution():

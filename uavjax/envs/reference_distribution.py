@@ -1,5 +1,5 @@
 """A distribution of references for training one *general* tracker, and the held-out references that
-test it.
+validate and test it.
 
 The ``mixture`` reference family
 --------------------------------
@@ -36,8 +36,12 @@ random_smooth  seed an integer in [0, 2²⁰), amplitude [1, 2],   seeds >= 2²�
 =============  ==============================================  ======================
 
 So the paper's spiral (radius 3) is never drawn in training. :data:`EVALUATION_REFERENCES` lists, per
-family, its default parameters and a held-out set (every held-out set lies in a held-out interval;
-:func:`in_training_support` checks a reference against the distribution).
+family, three evaluation sets (:data:`EVALUATION_SETS`): its ``default`` parameters, a ``validation``
+set and a ``test`` set. Both of the latter lie in the held-out intervals (:func:`in_training_support`
+checks a reference against the distribution). The ``validation`` set (named ``held_out`` before) is
+what the general tracker's training settings were tuned on, so it is no untouched test; the ``test``
+set was fixed afterwards, without looking at any policy's result on it, and is what the acceptance of
+``experiments.general_tracker`` is judged on.
 """
 from __future__ import annotations
 
@@ -190,25 +194,52 @@ HELD_OUT_INTERVALS: dict[str, dict[str, tuple[float, float]]] = {
 }
 """Open intervals no training episode draws (documentation; :func:`in_training_support` decides)."""
 
-# Per family: (label, parameters) of its default and of a held-out reference.
+EVALUATION_SETS: tuple[str, ...] = ("default", "validation", "test")
+"""The evaluation sets of every family in :data:`EVALUATION_REFERENCES`."""
+
+# Per family: (set, parameters) of its default, validation and test references.
 EVALUATION_REFERENCES: dict[str, dict[str, dict[str, float]]] = {
-    "spiral": {"default": {}, "held_out": {"radius": 3.0, "rate": 0.4, "climb": 0.2}},
-    "circle": {"default": {}, "held_out": {"radius": 3.0, "rate": 0.4, "height": 1.0}},
-    "helix": {"default": {}, "held_out": {"radius": 3.0, "rate": 0.4, "climb": 0.25}},
-    "figure8": {"default": {}, "held_out": {"scale": 2.5, "rate": 0.4}},
-    "waypoints": {"default": {}, "held_out": {"hold": 1.5, "move": 3.0, "x0": 0.0, "y0": 0.0,
-                                              "z0": 1.0, "x1": -2.0, "y1": 1.0, "z1": 1.5, "x2": 1.0,
-                                              "y2": -2.0, "z2": 2.0, "x3": 2.0, "y3": 2.0, "z3": 0.5}},
-    "random_smooth": {"default": {}, "held_out": {"seed": float(2**20 + 12345)}},
+    "spiral": {"default": {},
+               "validation": {"radius": 3.0, "rate": 0.4, "climb": 0.2},
+               "test": {"radius": 2.7, "rate": 0.37, "climb": 0.15}},
+    "circle": {"default": {},
+               "validation": {"radius": 3.0, "rate": 0.4, "height": 1.0},
+               "test": {"radius": 3.3, "rate": 0.43, "height": 1.5}},
+    "helix": {"default": {},
+              "validation": {"radius": 3.0, "rate": 0.4, "climb": 0.25},
+              "test": {"radius": 2.6, "rate": 0.42, "climb": 0.3}},
+    "figure8": {"default": {},
+                "validation": {"scale": 2.5, "rate": 0.4},
+                "test": {"scale": 2.2, "rate": 0.38}},
+    "waypoints": {"default": {},
+                  "validation": {"hold": 1.5, "move": 3.0, "x0": 0.0, "y0": 0.0, "z0": 1.0, "x1": -2.0,
+                                 "y1": 1.0, "z1": 1.5, "x2": 1.0, "y2": -2.0, "z2": 2.0, "x3": 2.0,
+                                 "y3": 2.0, "z3": 0.5},
+                  "test": {"hold": 2.5, "move": 2.9, "x0": 0.5, "y0": -1.0, "z0": 0.5, "x1": 2.0,
+                           "y1": 0.5, "z1": 2.0, "x2": -1.5, "y2": 2.0, "z2": 1.0, "x3": -2.0,
+                           "y3": -1.5, "z3": 1.5}},
+    "random_smooth": {"default": {},
+                      "validation": {"seed": float(2**20 + 12345)},
+                      "test": {"seed": float(2**20 + 777777)}},
 }
-"""The evaluation references: per family its ``default`` parameters and a ``held_out`` set. The
-defaults of spiral (the paper's, radius 3), figure8 (rate 0.4) and waypoints (move 3 s) are held out
-too; those of circle, helix and random_smooth (seed 0) lie inside the training distribution."""
+"""The evaluation references: per family its ``default`` parameters, a ``validation`` set and a
+``test`` set (parameters not given are the family's defaults). The ``validation`` sets (called
+``held_out`` before) are the references the general tracker's training settings were chosen on; the
+``test`` sets were fixed afterwards, before any policy was evaluated on them, and are scored once.
+Both lie outside the training support, in the held-out intervals of :data:`HELD_OUT_INTERVALS`
+(e.g. waypoint move times 3.0 s and 2.9 s, random-smooth seeds 2²⁰ + 12345 and 2²⁰ + 777777); a
+``test`` reference differs from its family's ``validation`` one. The defaults of spiral (the paper's, radius 3), figure8 (rate 0.4) and waypoints
+(move 3 s) are held out too; those of circle, helix and random_smooth (seed 0) lie inside the training
+distribution."""
 
 
-def evaluation_references(which: tuple[str, ...] = ("default", "held_out")) -> list[tuple[str, str, dict]]:
-    """``[(name, family, params)]`` of :data:`EVALUATION_REFERENCES`, e.g. ``("helix/held_out",
-    "helix", {...})``, families in the order of :data:`MIXTURE_MEMBERS`."""
+def evaluation_references(which: tuple[str, ...] = EVALUATION_SETS) -> list[tuple[str, str, dict]]:
+    """``[(name, family, params)]`` of :data:`EVALUATION_REFERENCES`, e.g. ``("helix/test",
+    "helix", {...})``, families in the order of :data:`MIXTURE_MEMBERS`, sets in the order of
+    ``which``."""
+    unknown = [w for w in which if w not in EVALUATION_SETS]
+    if unknown:
+        raise ValueError(f"unknown evaluation set(s) {unknown}; known: {list(EVALUATION_SETS)}")
     out = []
     for family in MIXTURE_MEMBERS:
         for kind in which:
@@ -242,6 +273,6 @@ def _check_distribution() -> None:
 
 _check_distribution()
 
-__all__ = ["EVALUATION_REFERENCES", "HELD_OUT_INTERVALS", "MIXTURE_MEMBERS", "REFERENCE_DISTRIBUTIONS",
-           "TRAINING_DISTRIBUTION", "evaluation_references", "in_training_support", "member_of",
+__all__ = ["EVALUATION_REFERENCES", "EVALUATION_SETS", "HELD_OUT_INTERVALS", "MIXTURE_MEMBERS",
+           "REFERENCE_DISTRIBUTIONS", "TRAINING_DISTRIBUTION", "evaluation_references", "in_training_support", "member_of",
            "mixture", "mixture_params", "sample_training_params"]
