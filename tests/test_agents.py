@@ -72,6 +72,13 @@ def test_td3_target_matches_numpy(bootstrap):
     mask = 1.0 if bootstrap else 1.0 - nb.done
     np.testing.assert_allclose(np.asarray(y), nb.reward + 0.9 * mask * q, rtol=1e-5, atol=1e-5)
 
+    # n-step samples bootstrap with γ^m, m = each sample's horizon.
+    horizon = jnp.array([1.0, 3.0, 2.0, 3.0, 1.0])
+    y = agent.td_target(state, batch._replace(horizon=horizon), config.hyperparams(),
+                        jax.random.PRNGKey(2))
+    np.testing.assert_allclose(np.asarray(y), nb.reward + 0.9 ** np.asarray(horizon) * mask * q,
+                               rtol=1e-5, atol=1e-5)
+
 
 def test_critic_loss_is_sum_of_twin_mse():
     config = small_config()

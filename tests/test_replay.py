@@ -231,7 +231,7 @@ def test_empty_buffer_and_can_sample():
     state = replay.init(4, 2, OBS, ACT)
     assert not bool(can_sample(state, 1))
     b = sample(state, jax.random.key(0), 3, 2)
-    assert all(np.all(np.isnan(np.asarray(x))) for x in b)
+    assert all(np.all(np.isnan(np.asarray(x))) for x in b if x is not None)
     f, _, _ = simulate([[3], [3]], 2)
     state = fill(f, 4, [1])
     assert bool(can_sample(state, 2)) and not bool(can_sample(state, 3))
@@ -280,3 +280,50 @@ def test_jit_scan_add_equals_add_many():
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     assert int(a.size) == 6 and int(a.insert_index) == 3
+
+
+@partial(jax.jit, static_argnums=(3, 4))
+def n_step_all(state, position, env, window, n_step, gamma):
+    return replay._n_step(state, position, env, window, n_step, gamma)
+
+
+def test_n_step_samples_match_a_plain_numpy_walk():
+    """n-step reward, horizon, next window and done against a walk over the unrolled history that
+    stops at an episode end (done) and at the newest stored row; includes a wrapped ring."""
+    rng = np.random.default_rng(3)
+    n, cap, total, gamma = 3, 11, 27, 0.9
+    lengths = [list(rng.integers(1, 6, size=8)) for _ in range(n)]
+    f, _, _ = simulate(lengths, total)
+    f["obs"] = rng.normal(size=f["obs"].shape).astype(np.float32)
+    f["next_obs"] = rng.normal(size=f["next_obs"].shape).astype(np.float32)
+    f["reward"] = rng.normal(size=f["reward"].shape).astype(np.float32)
+    for stop in (7, total):  # ring not yet full, and wrapped
+        state = fill(f, cap, [stop] if stop <= cap else [cap] * (stop // cap) + [stop % cap])
+        lo = max(0, stop - cap)
+        obs, nxt, step = f["obs"][lo:stop], f["next_obs"][lo:stop], f["step"][lo:stop]
+        rew, done = f["reward"][lo:stop], f["done"][lo:stop]
+        pos, env = all_cells(state)
+        for k, n_step in ((1, 3), (4, 4)):
+            b = jax.device_get(n_step_all(state, pos, env, k, n_step, jnp.float32(gamma)))
+            _, want_next = reference_windows(obs, nxt, step, k)
+            for i, (u, e) in enumerate(zip(np.asarray(pos), np.asarray(env))):
+                m, ret = 0, 0.0
+                while m < n_step and u + m < len(step):
+                    ret += gamma**m * rew[u + m, e]
+                    m += 1
+                    if done[u + m - 1, e]:
+                        break
+                assert b.horizon[i] == m
+                np.testing.assert_allclose(b.reward[i], ret, rtol=1e-5, atol=1e-6)
+                np.testing.assert_array_equal(b.next_obs_window[i], want_next[u + m - 1, e])
+                assert b.done[i] == done[u + m - 1, e]
+            want, _ = reference_windows(obs, nxt, step, k)
+            np.testing.assert_array_equal(b.obs_window, want[np.asarray(pos), np.asarray(env)])
+
+
+def test_n_step_needs_gamma_and_one_step_has_no_horizon():
+    f, _, _ = simulate([[3], [4]], 6)
+    state = fill(f, 8, [6])
+    with pytest.raises(ValueError, match="gamma"):
+        replay.sample(state, jax.random.PRNGKey(0), 4, 2, n_step=3)
+    assert replay.sample(state, jax.random.PRNGKey(0), 4, 2).horizon is None

@@ -87,6 +87,8 @@ class TrainConfig:
         (``λ_bc·L_BC - (1-λ_bc)·Q``) or ``td3bc`` (``L_BC - α·Q/mean|Q|``); ``None``: ``td3bc`` for
         the BC agents (measured: with ``none`` the online phase wrecks the cloned policy within a
         few thousand actor updates, README "Learning results"), ``none`` for the others.
+      n_step: steps of the TD target, ``y = Σ_{i<n} γ^i r_{t+i} + γ^n · min Q'(s_{t+n}, a')``
+        (shorter at episode ends; :func:`uavjax.replay.sample`). 1 is the paper's one-step target.
       bootstrap_truncation: bootstrap the TD target through time-limit ends (SPEC §2) instead of the
         paper's ``(1 - d)`` form.
       chunk_rounds: rounds per compiled chunk, at most (progress, evaluation and checkpoints happen
@@ -114,6 +116,7 @@ class TrainConfig:
     bc_steps: int = 2000
     bc_batch_size: int = 256
     bc_regularisation: str | None = None
+    n_step: int = 1
     bootstrap_truncation: bool = True
     chunk_rounds: int = 16
     actor_lr: float = 1e-4
@@ -141,7 +144,7 @@ class TrainConfig:
             object.__setattr__(self, "window", 8 if self.uses_lstm else 1)
         for name in ("window", "episodes", "num_envs", "updates_per_step", "batch_size",
                      "buffer_steps", "warmup_steps", "policy_delay", "lstm_size", "bc_batch_size",
-                     "chunk_rounds"):
+                     "chunk_rounds", "n_step"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 _fail(owner, name, value, "an integer >= 1")
@@ -170,6 +173,8 @@ class TrainConfig:
             _fail(owner, "episodes", self.episodes, f"a multiple of num_envs = {self.num_envs}")
         if self.window > self.env.episode_steps:
             _fail(owner, "window", self.window, f"<= env.episode_steps = {self.env.episode_steps}")
+        if self.n_step > self.env.episode_steps:
+            _fail(owner, "n_step", self.n_step, f"<= env.episode_steps = {self.env.episode_steps}")
         if self.buffer_steps * self.num_envs < self.batch_size:
             _fail(owner, "batch_size", self.batch_size,
                   f"<= buffer_steps * num_envs = {self.buffer_steps * self.num_envs}")

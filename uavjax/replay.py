@@ -111,7 +111,10 @@ class Batch(NamedTuple):
 
     ``obs_window`` ``[B, k, obs_size]`` (ends at the transition's ``obs``), ``action``
     ``[B, action_size]``, ``reward`` ``[B]``, ``next_obs_window`` ``[B, k, obs_size]`` (ends at
-    ``next_obs``), ``done`` ``[B]``.
+    ``next_obs``), ``done`` ``[B]``. ``horizon`` is ``None`` for one-step samples; for n-step
+    samples (:func:`sample` with ``n_step > 1``) it is ``[B]`` float32, the number ``m`` of steps
+    the sample spans: ``reward`` is then ``Σ_{i<m} γ^i r_{t+i}``, and ``next_obs_window`` and ``done``
+    belong to the observation ``m`` steps later (bootstrap with ``γ^m``).
     """
 
     obs_window: jax.Array
@@ -119,6 +122,7 @@ class Batch(NamedTuple):
     reward: jax.Array
     next_obs_window: jax.Array
     done: jax.Array
+    horizon: Any = None
 
 
 def _positive_int(name: str, value: Any) -> int:
@@ -232,20 +236,57 @@ def _gather(state: ReplayState, position: jax.Array, env: jax.Array, window: int
                  done=state.done[row, env])
 
 
-def sample(state: ReplayState, key: jax.Array, batch_size: int, window: int) -> Batch:
+def _n_step(state: ReplayState, position: jax.Array, env: jax.Array, window: int, n_step: int,
+            gamma) -> Batch:
+    """n-step samples starting at ``position``/``env`` (see :func:`sample`)."""
+    c = state.capacity_steps
+    oldest = state.insert_index - state.size
+    row = (oldest + position) % c
+    offsets = jnp.arange(n_step, dtype=jnp.int32)
+    rows = (row[:, None] + offsets[None, :]) % c                      # [B, n]
+    s0 = state.step[row, env]
+    # Step i continues the transition's episode when it is stored (not past the newest row), its
+    # step index is s0 + i (every auto-reset restarts it at 0) and no earlier step ended the episode.
+    stored = position[:, None] + offsets[None, :] <= state.size - 1
+    same_episode = state.step[rows, env[:, None]] == s0[:, None] + offsets[None, :]
+    done = state.done[rows, env[:, None]]
+    not_ended = jnp.cumsum(jnp.pad(done[:, :-1], ((0, 0), (1, 0))), axis=1) == 0
+    valid = jnp.cumprod((stored & same_episode & not_ended).astype(jnp.int32), axis=1)
+    horizon = jnp.sum(valid, axis=1)                                  # m >= 1 (step 0 is valid)
+    discounts = jnp.power(jnp.asarray(gamma, jnp.float32), offsets.astype(jnp.float32))
+    reward = jnp.sum(valid * discounts[None, :] * state.reward[rows, env[:, None]], axis=1)
+    first = _gather(state, position, env, window)
+    last = _gather(state, position + horizon - 1, env, window)
+    return Batch(obs_window=first.obs_window, action=first.action, reward=reward,
+                 next_obs_window=last.next_obs_window, done=last.done,
+                 horizon=horizon.astype(jnp.float32))
+
+
+def sample(state: ReplayState, key: jax.Array, batch_size: int, window: int, n_step: int = 1,
+           gamma=None) -> Batch:
     """Draw ``batch_size`` transitions uniformly (with replacement) over filled rows × envs.
 
-    ``batch_size`` and ``window`` (k >= 1) are static Python ints. Returns a :class:`Batch` with
-    ``obs_window``/``next_obs_window`` ``[B, k, obs_size]``, ``action`` ``[B, action_size]``,
-    ``reward``/``done`` ``[B]``. Callers must check :func:`can_sample` first: from an empty buffer
-    every float field is NaN (so that a loss fails loudly instead of learning from zeros).
+    ``batch_size``, ``window`` (k >= 1) and ``n_step`` are static Python ints. Returns a
+    :class:`Batch` with ``obs_window``/``next_obs_window`` ``[B, k, obs_size]``, ``action``
+    ``[B, action_size]``, ``reward``/``done`` ``[B]``. Callers must check :func:`can_sample` first:
+    from an empty buffer every float field is NaN (so that a loss fails loudly instead of learning
+    from zeros).
+
+    ``n_step > 1`` (needs ``gamma``, a scalar that may be traced): each sample spans the
+    ``m = min(n_step, …)`` steps ``t … t+m-1`` of its env that belong to its episode and are
+    stored, so it stops early at an episode end (time limit or ``done``) and at the newest stored
+    row; ``reward = Σ_{i<m} γ^i r_{t+i}``, ``next_obs_window``/``done`` are those of step
+    ``t+m-1`` and ``horizon = m``. The start is uniform as for one-step samples.
     """
     b = _positive_int("batch_size", batch_size)
     k = _positive_int("window", window)
+    n = _positive_int("n_step", n_step)
+    if n > 1 and gamma is None:
+        raise ValueError("sample with n_step > 1 needs gamma (the n-step return discounts by it)")
     key_row, key_env = jax.random.split(key)
     # Independent uniform row position and env = uniform over the size × num_envs product.
     position = jax.random.randint(key_row, (b,), 0, jnp.maximum(state.size, 1), jnp.int32)
     env = jax.random.randint(key_env, (b,), 0, state.num_envs, jnp.int32)
-    batch = _gather(state, position, env, k)
+    batch = _gather(state, position, env, k) if n == 1 else _n_step(state, position, env, k, n, gamma)
     empty = state.size == 0
     return jax.tree.map(lambda x: jnp.where(empty, jnp.nan, x), batch)

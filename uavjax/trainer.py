@@ -143,7 +143,8 @@ def make_train(config: TrainConfig) -> Trainer:
         def one(agent_state, x):
             j, key = x
             sample_key, target_key, demo_key = jax.random.split(key, 3)
-            batch = replay.sample(state.replay, sample_key, config.batch_size, k)
+            batch = replay.sample(state.replay, sample_key, config.batch_size, k, config.n_step,
+                                  state.hp.gamma)
             if config.bc_regularisation != "none":
                 demos = sample_demonstrations(state.expert, demo_key, config.batch_size, k)
             else:

@@ -44,13 +44,15 @@ class AgentState:
 
 class Transitions(NamedTuple):
     """A minibatch of windows: ``obs_window``/``next_obs_window`` ``[B, k, 15]``, ``action [B, 6]``,
-    ``reward [B]``, ``done [B]``."""
+    ``reward [B]``, ``done [B]``; ``horizon [B]`` (optional): steps ``m`` of an n-step sample, whose
+    ``reward`` is the discounted sum over them and whose target bootstraps with ``γ^m``."""
 
     obs_window: jax.Array
     action: jax.Array
     reward: jax.Array
     next_obs_window: jax.Array
     done: jax.Array
+    horizon: Any = None
 
 
 class Demonstrations(NamedTuple):
@@ -135,12 +137,14 @@ class Agent:
         return jnp.clip(next_action + noise, -ACTION_BOUND, ACTION_BOUND)
 
     def td_target(self, state: AgentState, batch: Transitions, hp: Hyperparams, key) -> jax.Array:
-        """``y = r + γ · m · min_i Q'_i(s', a')`` (``m = 1`` or ``1 - d``, see the module docstring)."""
+        """``y = r + γ · m · min_i Q'_i(s', a')`` (``m = 1`` or ``1 - d``, see the module docstring);
+        for n-step samples ``r`` is the discounted n-step reward and ``γ`` becomes ``γ^horizon``."""
         next_action = self.target_action(state.actor_target, batch.next_obs_window, hp, key)
         next_inputs = self.critic_inputs(state.actor, batch.next_obs_window)
         next_q = jnp.min(self.q_values(state.critic_target, next_inputs, next_action), axis=0)
         mask = 1.0 if self.bootstrap_truncation else 1.0 - batch.done
-        return jax.lax.stop_gradient(batch.reward + hp.gamma * mask * next_q)
+        discount = hp.gamma if batch.horizon is None else jnp.power(hp.gamma, batch.horizon)
+        return jax.lax.stop_gradient(batch.reward + discount * mask * next_q)
 
     def critic_loss(self, critic_params, state, batch, target):
         inputs = self.critic_inputs(state.actor, batch.obs_window)
