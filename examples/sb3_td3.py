@@ -1,8 +1,9 @@
 """Train Stable-Baselines3 TD3 (PyTorch) on the uavjax tracking task through the Gymnasium adapter.
 
-Stable-Baselines3 is *not* a dependency of uavjax; install it (and PyTorch) yourself::
+Stable-Baselines3 is *not* a dependency of uavjax; install it (and PyTorch) yourself, e.g. (tested
+with torch 2.13.0+cpu and stable-baselines3 2.9.2)::
 
-    pip install stable-baselines3
+    pip install torch --index-url https://download.pytorch.org/whl/cpu && pip install stable-baselines3
 
 Then::
 
@@ -10,10 +11,13 @@ Then::
     python examples/sb3_td3.py --timesteps 20000 --dt 0.05 --episode-steps 400
 
 The script trains ``TD3("MlpPolicy")`` with Gaussian exploration noise, then runs one deterministic
-episode and prints the SPEC §4 position/velocity MAE and RMSE beside those of the observation-only PD
-controller (``uavjax.control``) and the optimal-control limit (``uavjax.limit``) of the same task.
+episode of the training task's evaluation task (``EnvConfig.evaluation_config()``: from rest, no
+disturbance, fixed reference) and prints the SPEC §4 position/velocity MAE and RMSE beside those of
+the observation-only PD controller (``uavjax.control``) and the optimal-control limit
+(``uavjax.limit``) of the same task.
 SB3 rescales its tanh actor to the ±5 action box of the env by itself. Expect TD3 from scratch to need
-~10⁵–10⁶ steps on this task (NOTES.md); the PD row shows what a good tracker reaches.
+~10⁵–10⁶ steps on this task (README "Learning results"); the PD row shows what a good tracker reaches.
+The trained model is saved to ``--save`` (default ``td3_uavjax.zip`` in the working directory).
 """
 from __future__ import annotations
 
@@ -57,6 +61,7 @@ def main() -> None:
                         help="SPEC §5.3 disturbance σ of the env (not the exploration noise)")
     parser.add_argument("--exploration-sigma", type=float, default=0.5, help="m/s², rad/s²")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--save", default="td3_uavjax", help="path of the saved model (SB3 adds .zip)")
     args = parser.parse_args()
 
     env = UAVTrackingGymEnv(dt=args.dt, episode_steps=args.episode_steps,
@@ -77,17 +82,18 @@ def main() -> None:
     )
     model.learn(total_timesteps=args.timesteps, log_interval=10)
 
+    eval_config = env.config.evaluation_config()
     rows = {
-        "SB3 TD3": run_episode(env, model, seed=args.seed),
-        "PD (observation-only)": evaluate_policy(env.config, *pd_controller(env.config)),
-        "optimal-control limit (L1)": optimal_control_limit(env.config, "l1").metrics,
+        "SB3 TD3": run_episode(UAVTrackingGymEnv(eval_config), model, seed=args.seed),
+        "PD (observation-only)": evaluate_policy(eval_config, *pd_controller(eval_config)),
+        "optimal-control limit (L1)": optimal_control_limit(eval_config, "l1").metrics,
     }
     print(f"\n{'':28s} {'pos MAE x':>10s} {'y':>8s} {'z':>8s} {'overall':>8s} {'pos RMSE':>9s}")
     for name, m in rows.items():
         mae, rmse = m["position"]["mae"], m["position"]["rmse"]["overall"]
         print(f"{name:28s} {mae['x']:10.4f} {mae['y']:8.4f} {mae['z']:8.4f} {mae['overall']:8.4f} "
               f"{rmse:9.4f}")
-    model.save("td3_uavjax")
+    model.save(args.save)
 
 
 if __name__ == "__main__":
