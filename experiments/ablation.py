@@ -87,7 +87,13 @@ def main(args: Args) -> None:
             c: float(jax.jit(lambda c=c: policy_mae(
                 *expert_policy(expert_name, EnvConfig(**CONDITIONS[c])), c))())
             for c in CONDITIONS}}
-        print(f"== expert {expert_name}: {results[expert_name]['expert']}", flush=True)
+        # The same controller with the training dt's gains, as it was cloned (Experiment 4's reading:
+        # the dt 0.1 controller run at dt 0.05).
+        results[expert_name]["expert_as_cloned"] = {
+            c: float(jax.jit(lambda c=c: policy_mae(*expert_policy(expert_name, EnvConfig()), c))())
+            for c in CONDITIONS}
+        print(f"== expert {expert_name}: {results[expert_name]['expert']}, as cloned: "
+              f"{results[expert_name]['expert_as_cloned']}", flush=True)
         dataset = collect_expert(expert_name, base)
         keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(args.seeds))
         for method in args.methods:
@@ -112,15 +118,22 @@ def main(args: Args) -> None:
 
 def markdown(results: dict, args: Args) -> str:
     fmt = lambda v: f"{np.mean(v):.4f} ± {np.std(v):.4f}" if isinstance(v, list) else f"{v:.4f}"  # noqa: E731
-    lines = ["| expert | method | clean | σ = 0.5 | dt 0.05 | worst seed (clean) |", "|---|---|---|---|---|---|"]
+    lines = ["| expert | method | clean | σ = 0.5 | dt 0.05 | worst seed (clean) | seeds better than their BC start (clean) |",
+             "|---|---|---|---|---|---|---|"]
     for expert_name in args.experts:
         r = results[expert_name]
-        lines.append(f"| {expert_name} | expert itself | " + " | ".join(fmt(r["expert"][c]) for c in CONDITIONS) + " | |")
+        lines.append(f"| {expert_name} | expert itself (gains for each condition's dt) | "
+                     + " | ".join(fmt(r["expert"][c]) for c in CONDITIONS) + " | |")
+        lines.append(f"| {expert_name} | expert as cloned (dt 0.1 gains) | "
+                     + " | ".join(fmt(r["expert_as_cloned"][c]) for c in CONDITIONS) + " | |")
         for method in args.methods:
             m = r[method]
+            # Same seeds, same dataset, same Phase 1: bc_only holds each seed's BC starting point.
+            better = (f"{sum(e < b for e, b in zip(m['clean'], r['bc_only']['clean']))}/{len(m['clean'])}"
+                      if method != "bc_only" and "bc_only" in r else "")
             lines.append(f"| {expert_name} | {method} | " + " | ".join(fmt(m[c]) for c in CONDITIONS)
-                         + f" | {max(m['clean']):.4f} |")
-    lines.append(f"| — | optimal-control limit | {results['limit_clean']:.4f} | | | |")
+                         + f" | {max(m['clean']):.4f} | {better} |")
+    lines.append(f"| — | optimal-control limit | {results['limit_clean']:.4f} | | | | |")
     return "\n".join(lines)
 
 
