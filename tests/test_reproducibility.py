@@ -24,31 +24,15 @@ import textwrap
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavjax import experts
-from uavjax.config import TrainConfig
-from uavjax.envs.uav_env import EnvConfig
 from uavjax.runner import run_training
 
 REPO = Path(__file__).resolve().parents[1]
 
-TINY = dict(algorithm="td3_bc", window=1, episodes=16, num_envs=4, updates_per_step=1,
-            batch_size=16, buffer_steps=40, warmup_steps=4, policy_delay=2, actor_freeze_steps=0,
-            actor_hidden=(16,), critic_hidden=(16,), lstm_size=8, bc_steps=10, bc_batch_size=16,
-            bc_regularisation="none", chunk_rounds=2)
-EPISODE_STEPS = 10
-CONFIG = TrainConfig(env=EnvConfig(episode_steps=EPISODE_STEPS), **TINY)
-SEEDS = (0, 1)
+from tiny_run import CONFIG, EPISODE_STEPS, SEEDS, TINY, tiny_expert  # noqa: F401
 
-
-def tiny_expert() -> experts.ExpertDataset:
-    rng = np.random.default_rng(0)
-    return experts.ExpertDataset(
-        observations=jnp.asarray(rng.normal(size=(3, EPISODE_STEPS, 15)), jnp.float32),
-        actions=jnp.asarray(rng.uniform(-5, 5, size=(3, EPISODE_STEPS, 6)), jnp.float32))
 
 
 def digest(result, index: int | None = None) -> str:
