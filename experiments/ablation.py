@@ -7,6 +7,13 @@ default) — and evaluates every policy deterministically on the spiral (SPEC §
 action noise (σ = 0.5, 8 noise seeds) and at dt 0.05, beside the expert itself and the limit.
 
     python -m experiments.ablation [--algorithm td3_lstm_bc] [--seeds 4] [--episodes 2048]
+
+Writes ``OUT/ablation.json`` (the per-seed figures and, under ``args``, the arguments) and
+``OUT/ablation.md`` (the Markdown table of :func:`markdown`, also printed). The size flags
+(``--num-envs``, ``--bc-steps``, ``--batch-size``, ``--bc-batch-size``, ``--lstm-size``,
+``--actor-hidden``, ``--critic-hidden``: TrainConfig's defaults when not given; ``--expert-episodes``,
+``--noise-episodes``) exist for quick runs such as the sweep's smoke preset (``experiments.sweep
+--studies ablation``).
 """
 from __future__ import annotations
 
@@ -35,12 +42,50 @@ NOISE_EPISODES = 8
 
 @dataclasses.dataclass(frozen=True)
 class Args:
+    """The ablation's arguments. The sizes (``num_envs`` … ``critic_hidden``; ``None``: TrainConfig's
+    default) are for quick runs such as the sweep's smoke preset."""
+
     algorithm: str = "td3_lstm_bc"
     seeds: int = 4
     episodes: int | None = None
     experts: tuple[str, ...] = ("pd", "pd_linear")
     methods: tuple[str, ...] = ("bc_only", "bc_td3", "bc_td3bc")
     out: Path = Path("runs/ablation")
+    num_envs: int | None = None
+    bc_steps: int | None = None
+    batch_size: int | None = None
+    bc_batch_size: int | None = None
+    lstm_size: int | None = None
+    actor_hidden: tuple[int, ...] | None = None
+    critic_hidden: tuple[int, ...] | None = None
+    expert_episodes: int = 64
+    """Expert episodes collected, half from random starts, half from rest."""
+    noise_episodes: int = NOISE_EPISODES
+    """Episodes averaged under action noise."""
+
+
+SIZE_FIELDS = ("num_envs", "bc_steps", "batch_size", "bc_batch_size", "lstm_size", "actor_hidden",
+               "critic_hidden")
+
+
+def train_config(args: Args) -> TrainConfig:
+    """The TrainConfig every method starts from (its ``bc_regularisation`` set per method)."""
+    sizes = {k: getattr(args, k) for k in SIZE_FIELDS if getattr(args, k) is not None}
+    return TrainConfig(algorithm=args.algorithm, episodes=args.episodes, **sizes)
+
+
+def args_dict(args: Args) -> dict:
+    """The arguments that define the study (all but ``out``), JSON-ready."""
+    return json.loads(json.dumps({k: v for k, v in dataclasses.asdict(args).items() if k != "out"}))
+
+
+def args_from_dict(d: dict) -> Args:
+    """The inverse of :func:`args_dict` (``out`` left at its default)."""
+    d = dict(d)
+    for k in ("experts", "methods", "actor_hidden", "critic_hidden"):
+        if d.get(k) is not None:
+            d[k] = tuple(d[k])
+    return Args(**d)
 
 
 def expert_policy(name: str, env_config: EnvConfig):
@@ -48,31 +93,33 @@ def expert_policy(name: str, env_config: EnvConfig):
     return control.pd_controller(env_config, "observation", gains)
 
 
-def policy_mae(init, apply, condition: str) -> jax.Array:
+def policy_mae(init, apply, condition: str, noise_episodes: int = NOISE_EPISODES) -> jax.Array:
     """Overall position MAE (mean over the condition's episodes) of a functional policy."""
     env = UAVTrackingEnv(EnvConfig(**CONDITIONS[condition]))
-    n = NOISE_EPISODES if "noise" in condition else 1
+    n = noise_episodes if "noise" in condition else 1
     keys = jax.random.split(jax.random.PRNGKey(1234), n)
     episodes = jax.vmap(lambda k: evaluation.rollout(env, init, apply, k))(keys)
     return jnp.mean(evaluation.episode_metrics(episodes)["position"]["mae"]["overall"])
 
 
-def actor_metrics(trainer, actor_params) -> dict[str, list[float]]:
+def actor_metrics(trainer, actor_params, noise_episodes: int = NOISE_EPISODES) -> dict[str, list[float]]:
     """Per-seed overall position MAE of vmapped actor parameters under every condition."""
     def mae(params, condition):
         return policy_mae(*window_policy(trainer.agent, params, CONDITIONS[condition].get("dt")),
-                          condition)
+                          condition, noise_episodes)
 
     return {c: np.asarray(jax.jit(jax.vmap(lambda p, c=c: mae(p, c)))(actor_params)).tolist()
             for c in CONDITIONS}
 
 
-def collect_expert(name: str, config: TrainConfig) -> experts.ExpertDataset:
+def collect_expert(name: str, config: TrainConfig, episodes: int = 64) -> experts.ExpertDataset:
     init, apply = expert_policy(name, config.env)
     random_env = UAVTrackingEnv(config.env.replace(initial_state="random_offset"))
     rest_env = UAVTrackingEnv(config.env)
-    a = experts.collect(random_env, init, apply, jax.random.PRNGKey(1), 32, execution_noise_std=0.5)
-    b = experts.collect(rest_env, init, apply, jax.random.PRNGKey(2), 32, execution_noise_std=0.5)
+    a = experts.collect(random_env, init, apply, jax.random.PRNGKey(1), episodes // 2,
+                        execution_noise_std=0.5)
+    b = experts.collect(rest_env, init, apply, jax.random.PRNGKey(2), episodes - episodes // 2,
+                        execution_noise_std=0.5)
     return experts.ExpertDataset(jnp.concatenate([a.observations, b.observations]),
                                  jnp.concatenate([a.actions, b.actions]), {"source": name})
 
@@ -81,20 +128,21 @@ def main(args: Args) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     results: dict = {}
     for expert_name in args.experts:
-        base = TrainConfig(algorithm=args.algorithm, episodes=args.episodes)
+        base = train_config(args)
+        ne = args.noise_episodes
         # A classical controller is told the dt it runs at (the learned policies are not).
         results[expert_name] = {"expert": {
             c: float(jax.jit(lambda c=c: policy_mae(
-                *expert_policy(expert_name, EnvConfig(**CONDITIONS[c])), c))())
+                *expert_policy(expert_name, EnvConfig(**CONDITIONS[c])), c, ne))())
             for c in CONDITIONS}}
         # The same controller with the training dt's gains, as it was cloned (Experiment 4's reading:
         # the dt 0.1 controller run at dt 0.05).
         results[expert_name]["expert_as_cloned"] = {
-            c: float(jax.jit(lambda c=c: policy_mae(*expert_policy(expert_name, EnvConfig()), c))())
+            c: float(jax.jit(lambda c=c: policy_mae(*expert_policy(expert_name, EnvConfig()), c, ne))())
             for c in CONDITIONS}
         print(f"== expert {expert_name}: {results[expert_name]['expert']}, as cloned: "
               f"{results[expert_name]['expert_as_cloned']}", flush=True)
-        dataset = collect_expert(expert_name, base)
+        dataset = collect_expert(expert_name, base, args.expert_episodes)
         keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(args.seeds))
         for method in args.methods:
             t0 = time.time()
@@ -107,13 +155,17 @@ def main(args: Args) -> None:
                 chunk = jax.jit(jax.vmap(trainer.run_chunk, in_axes=(0, None)), donate_argnums=0)
                 for i in range(config.num_chunks):
                     state, _ = chunk(state, i)
-            results[expert_name][method] = actor_metrics(trainer, state.agent.actor)
+            results[expert_name][method] = actor_metrics(trainer, state.agent.actor, ne)
             results[expert_name][method]["seconds"] = time.time() - t0
             print(f"   {method}: {results[expert_name][method]}", flush=True)
     lim = limit.optimal_control_limit(EnvConfig())
     results["limit_clean"] = float(lim.metrics["position"]["mae"]["overall"])
+    results["args"] = args_dict(args)
+    results["train_config"] = json.loads(json.dumps(train_config(args).to_dict(), default=str))
     (args.out / "ablation.json").write_text(json.dumps(results, indent=1))
-    print(markdown(results, args))
+    table = markdown(results, args)
+    (args.out / "ablation.md").write_text(table + "\n")
+    print(table)
 
 
 def markdown(results: dict, args: Args) -> str:
