@@ -14,9 +14,11 @@ on references it never saw. ``python -m experiments.general_tracker [--out runs/
    (:data:`uavjax.envs.reference_distribution.EVALUATION_REFERENCES`), the policy (mean ± std over
    seeds) beside the observation-only PD, the oracle PD and the optimal-control limit. The
    ``validation`` references are the ones the training settings were tuned on; the ``test`` ones were
-   fixed afterwards and never tuned on. Acceptance: overall position MAE within ``--tolerance`` (1.5) ×
-   the observation-only PD on every ``test`` reference (all outside the training support). Written
-   to ``OUT/general_tracker.md`` and ``OUT/general_tracker.json`` and printed.
+   fixed afterwards and never tuned on (``--references`` evaluates some of them only, e.g.
+   ``spiral/test spiral/default``). Acceptance: overall position MAE within ``--tolerance`` (1.5) ×
+   the observation-only PD on every ``test`` reference evaluated (all outside the training support).
+   Written to ``OUT/general_tracker.md`` and ``OUT/general_tracker.json`` (which holds the arguments,
+   ``args``, and renders back to the ``.md`` with :func:`render`) and printed.
 
 Resumable: the expert file is reused when its settings match, and the training resumes from the
 runner's checkpoints (``--no-resume`` starts over; ``--overwrite`` replaces a training of other
@@ -161,7 +163,8 @@ def _saved_policies_problem(dirs: list[Path], config, seeds: int) -> str | None:
     return None
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """The command line (``experiments.sweep`` resolves its ``--studies general_tracker`` sizes with it)."""
     p = argparse.ArgumentParser(prog="python -m experiments.general_tracker",
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("runs/general_tracker"))
@@ -176,19 +179,75 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--expert-noise", type=float, default=0.5)
     p.add_argument("--expert-seed", type=int, default=0)
     p.add_argument("--tolerance", type=float, default=1.5)
+    p.add_argument("--references", nargs="+", default=None, metavar="NAME",
+                   help="evaluation references (default: every family's test, then validation, then "
+                        "default reference), e.g. spiral/test helix/default")
     p.add_argument("--no-resume", action="store_true", help="start the training over")
     p.add_argument("--overwrite", action="store_true",
                    help="replace a training of another configuration in OUT/td3_lstm_bc/")
     p.add_argument("--evaluate-only", action="store_true",
                    help="no expert collection and no training: evaluate the saved policies of "
                         "OUT/td3_lstm_bc/seed_<i>/policy (checked against this configuration)")
-    args = p.parse_args(argv)
+    return p
+
+
+RUN_FLAGS = ("out", "no_resume", "overwrite", "evaluate_only")
+"""The arguments that say where and how to run, not what the study is (left out of its ``args``)."""
+
+
+def study_args(namespace: argparse.Namespace) -> dict:
+    """The arguments that define the study (every one but :data:`RUN_FLAGS`), JSON-ready."""
+    return {k: v for k, v in vars(namespace).items() if k not in RUN_FLAGS}
+
+
+def summary(data: dict) -> str:
+    """The settings paragraph of :func:`render` (what was trained, how long it took, how it is scored)."""
+    args, timing = data["args"], data["timing_seconds"]
+    return (f"General tracker: TD3-LSTM-BC (LSTM {args['lstm_size']}, head {tuple(args['actor_hidden'])}), "
+            f"{args['seeds']} seed(s), {args['bc_steps']} BC updates (batch "
+            f"{args['bc_batch_size']}, lr {args['bc_lr']:g}) on {args['expert_episodes']} PD-expert episodes "
+            f"of the training distribution, then {args['episodes']} online episodes per seed. Training: "
+            f"compile {timing['compile']:.0f} s, run {timing['run']:.0f} s ({data['this_call']}). Evaluation "
+            "from rest, dt 0.1, 200 steps, no disturbance; overall position MAE (m, 5 decimals: the "
+            "random_smooth figures are below a millimetre). The training settings were tuned on the "
+            "validation references; the test references were never tuned on.")
+
+
+def results(data: dict) -> str:
+    """The table and the acceptance line of :func:`render`."""
+    lines, tolerance = data["lines"], data["args"]["tolerance"]
+    seeds = len(lines[0]["policy_per_seed"]) if lines else 1
+    judged = [line for line in lines if line["set"] == data["acceptance_set"]]
+    return (table(lines, tolerance, seeds)
+            + f"\nAcceptance (≤ {tolerance:g}× the observation-only PD on every {data['acceptance_set']} "
+            "reference): "
+            + ("met" if data["accepted"] else "NOT met: " + ", ".join(
+                f"{line['reference']} {line['ratio']:.2f}×" for line in judged if not line["passes"]))
+            + "\n")
+
+
+def render(data: dict) -> str:
+    """``general_tracker.md`` from the ``general_tracker.json`` dict (as written or loaded)."""
+    return summary(data) + "\n\n" + results(data)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
 
     from experiments import matrix
     from uavjax.config import TrainConfig
 
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     out = args.out
+    names = [n for n, _, _ in matrix.references()]
+    if args.references is None:
+        names = [n for kind in ("test", "validation", "default") for n in names if n.endswith("/" + kind)]
+    else:
+        unknown = [n for n in args.references if n not in names]
+        if unknown:
+            log(f"[general] --references: unknown {unknown}; known: {names}")
+            return 2
+        names = list(args.references)
     config = TrainConfig(algorithm="td3_lstm_bc", env=TRAIN_ENV, episodes=args.episodes,
                          bc_steps=args.bc_steps, bc_batch_size=args.bc_batch_size, bc_lr=args.bc_lr,
                          lstm_size=args.lstm_size, actor_hidden=tuple(args.actor_hidden),
@@ -221,31 +280,18 @@ def main(argv: list[str] | None = None) -> int:
         this_call = f"this call {wall:.0f} s"
         policies = matrix.discover_policies(out, ["td3_lstm_bc"])
 
-    names = [n for n, _, _ in matrix.references()]
-    names = [n for kind in ("test", "validation", "default") for n in names if n.endswith("/" + kind)]
     res = matrix.evaluate_matrix(policies, TRAIN_ENV, reference_names=names, disturbance_names=["none"],
                                  log=log)
     lines = acceptance(res, tolerance=args.tolerance)
     judged = [line for line in lines if line["set"] == ACCEPTANCE_SET]
     ok = bool(judged) and all(line["passes"] and line["held_out"] for line in judged)
-    text = (f"General tracker: TD3-LSTM-BC (LSTM {args.lstm_size}, head {tuple(args.actor_hidden)}), "
-            f"{args.seeds} seed(s), {args.bc_steps} BC updates (batch "
-            f"{args.bc_batch_size}, lr {args.bc_lr:g}) on {args.expert_episodes} PD-expert episodes of the "
-            f"training distribution, then {args.episodes} online episodes per seed. Training: compile "
-            f"{timing['compile']:.0f} s, run {timing['run']:.0f} s ({this_call}). Evaluation "
-            "from rest, dt 0.1, 200 steps, no disturbance; overall position MAE (m, 5 decimals: the "
-            "random_smooth figures are below a millimetre). The training settings were tuned on the "
-            "validation references; the test references were never tuned on.\n\n"
-            + table(lines, args.tolerance, len(policies["td3_lstm_bc"]))
-            + f"\nAcceptance (≤ {args.tolerance:g}× the observation-only PD on every {ACCEPTANCE_SET} "
-            "reference): "
-            + ("met" if ok else "NOT met: " + ", ".join(f"{line['reference']} {line['ratio']:.2f}×"
-                                                       for line in judged if not line["passes"])) + "\n")
+    data = json.loads(json.dumps(
+        {"config": config.to_dict(), "args": study_args(args), "seeds": seeds, "timing_seconds": timing,
+         "this_call": this_call, "acceptance_set": ACCEPTANCE_SET, "lines": lines, "accepted": ok,
+         "matrix": res}, default=str))
+    text = render(data)
     (out / "general_tracker.md").write_text(text)
-    (out / "general_tracker.json").write_text(json.dumps(
-        {"config": config.to_dict(), "seeds": seeds, "timing_seconds": timing,
-         "acceptance_set": ACCEPTANCE_SET, "lines": lines, "accepted": ok, "matrix": res}, indent=1,
-        default=str))
+    (out / "general_tracker.json").write_text(json.dumps(data, indent=1))
     print(text)
     return 0
 

@@ -37,3 +37,27 @@ def test_evaluate_only_needs_the_saved_policies(tmp_path, capsys):
     assert general_tracker.main(["--out", str(tmp_path), "--evaluate-only"]) == 2
     assert "expected saved policies ['seed_0', 'seed_1'], found []" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+def test_unknown_reference_is_refused_before_anything_runs(tmp_path, capsys):
+    assert general_tracker.main(["--out", str(tmp_path), "--references", "spiral/test", "nope/test"]) == 2
+    assert "--references: unknown ['nope/test']" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+def test_render_is_the_markdown_of_the_json():
+    # The sweep's report section and general_tracker.md are both rendered from general_tracker.json.
+    line = {"reference": "helix/test", "family": "helix", "params": {}, "set": "test", "held_out": True,
+            "policy_mean": 0.04, "policy_std": 0.001, "policy_per_seed": [0.039, 0.041],
+            "pd_observation": 0.035, "pd_oracle": 0.034, "limit": 0.033, "ratio": 0.04 / 0.035,
+            "passes": True}
+    args = general_tracker.study_args(general_tracker.parser().parse_args(["--seeds", "2"]))
+    data = {"args": args, "timing_seconds": {"compile": 35.2, "run": 776.4}, "this_call": "this call 812 s",
+            "acceptance_set": "test", "lines": [line], "accepted": True}
+    text = general_tracker.render(data)
+    assert text == general_tracker.summary(data) + "\n\n" + general_tracker.results(data)
+    assert text.startswith("General tracker: TD3-LSTM-BC (LSTM 64, head (128, 128)), 2 seed(s), 60000 BC "
+                           "updates (batch 256, lr 0.0003) on 512 PD-expert episodes")
+    assert "compile 35 s, run 776 s (this call 812 s)" in text
+    assert "| helix/test | yes | 0.04000 ± 0.00100 | 0.03500 | 1.14 | yes | 0.03400 | 0.03300 |" in text
+    assert text.endswith("reference): met\n")
