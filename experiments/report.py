@@ -12,6 +12,10 @@ The paper's velocity tables measure the speed relative to a stationary target (t
 mean |v| of a good tracker, SPEC §4): our main velocity tables give the true velocity error
 ``v - v_ref``, and the paper's numbers appear only beside our *speed relative to a stationary target*
 figure, in the tables marked "(b)".
+
+The extra studies of ``experiments.sweep --studies`` (general tracker, ablation) follow as sections of
+their own (:func:`study_sections`), each rendered from the study's JSON (``DIR/<study>/<study>.json``)
+by the study's own table function.
 """
 from __future__ import annotations
 
@@ -162,8 +166,75 @@ def _fig(name: str) -> str:
     return f"![{FIGURES[name]}](figures/{name})\n\n*{FIGURES[name]}.*"
 
 
-def render_report(metrics: dict) -> str:
-    """``report.md`` of a sweep, from its ``metrics.json`` (as loaded from disk)."""
+def general_tracker_section(data: dict) -> str:
+    """The report section of the general-tracker study, from its ``general_tracker.json``."""
+    from experiments import general_tracker
+
+    return "\n".join([
+        "## Extra study: a general tracker (issue 5)",
+        "",
+        "One TD3-LSTM-BC policy trained on a distribution of references and random starts (the "
+        "`mixture` family, held-out parameter intervals left out) instead of the paper's single "
+        "spiral, then scored on references it never saw: each family's `test` reference (fixed "
+        "before any evaluation, never tuned on; the acceptance is judged there), its `validation` "
+        "one (the training settings were tuned on these) and its default. The ratio is the policy's "
+        "overall position MAE over the observation-only PD controller's (its expert), accepted at ≤ "
+        f"{data['args']['tolerance']:g}×; the oracle PD and the optimal-control limit are beside it. "
+        "Rendered from `general_tracker/general_tracker.json` (the study's arguments are under "
+        "`args` there). "
+        + general_tracker.summary(data),
+        "",
+        general_tracker.results(data),
+    ])
+
+
+ABLATION_EXPERTS = {"pd": "the observation-only PD controller with its deadbeat gains",
+                    "pd_linear": "the plain linear PD"}
+ABLATION_METHODS = {"bc_only": "no online phase",
+                    "bc_td3": "{episodes} online episodes of plain TD3, the paper's Algorithm 1",
+                    "bc_td3bc": "{episodes} online episodes regularised by TD3+BC, this project's default"}
+
+
+def ablation_section(data: dict) -> str:
+    """The report section of the ablation study, from its ``ablation.json``."""
+    from experiments import ablation
+
+    args = ablation.args_from_dict(data["args"]) if "args" in data else ablation.Args()
+    config = data.get("train_config", {})
+    episodes = config.get("episodes", args.episodes)
+    noise_episodes = data.get("args", {}).get("noise_episodes", ablation.NOISE_EPISODES)
+    return "\n".join([
+        "## Extra study: does the online phase improve on its expert? (issue 7 ablation)",
+        "",
+        f"For each expert ({'; '.join(f'`{e}`, {ABLATION_EXPERTS.get(e, e)}' for e in args.experts)}), "
+        f"{args.expert_episodes} DAgger-style expert episodes (half from random starts, half from rest) "
+        f"are cloned into {LABELS.get(args.algorithm, args.algorithm)} on {args.seeds} seed(s) "
+        f"({config.get('bc_steps', '?')} behaviour-cloning updates), then trained as "
+        + ", ".join(f"`{m}` ({ABLATION_METHODS.get(m, m).format(episodes=episodes)})" for m in args.methods)
+        + ". Every policy is scored deterministically on the spiral (dt 0.1, 200 steps), under "
+        f"the paper's action noise σ = 0.5 (mean over {noise_episodes} noise episodes) and at dt 0.05 "
+        "(400 steps), beside the expert (with the gains for each condition's dt, and as cloned, with "
+        "the dt 0.1 gains) and the optimal-control limit. Overall position MAE (m), mean ± standard "
+        "deviation over seeds (ddof 0); the last columns give the worst seed and how many seeds ended "
+        "better than their own BC start (same seed, dataset and pre-training). Rendered from "
+        "`ablation/ablation.json`.",
+        "",
+        ablation.markdown(data, args),
+        "",
+    ])
+
+
+STUDY_SECTIONS = {"general_tracker": general_tracker_section, "ablation": ablation_section}
+
+
+def study_sections(studies: dict[str, dict]) -> str:
+    """The sections of the sweep's extra studies, in the order given (``{name: loaded JSON}``)."""
+    return "".join("\n" + STUDY_SECTIONS[name](data) for name, data in studies.items())
+
+
+def render_report(metrics: dict, studies: dict[str, dict] | None = None) -> str:
+    """``report.md`` of a sweep, from its ``metrics.json`` (as loaded from disk), followed by the
+    sections of the extra ``studies`` (``{name: the study's loaded JSON}``, see :func:`study_sections`)."""
     paper = metrics["paper"]
     run = metrics["run"]
     conds = metrics["conditions"]
@@ -274,7 +345,7 @@ def render_report(metrics: dict) -> str:
         "exceeds 1 m (or 1 m/s); tracks that leave the plotted box are cut at its edge.",
         "",
     ]
-    return "\n".join(out)
+    return "\n".join(out) + study_sections(studies or {})
 
 
 # -- figures --------------------------------------------------------------------------------------

@@ -14,7 +14,15 @@ The pipeline of the paper's Section 4.3, one stage after the other, each printed
 4. evaluate every policy and the reference rows on Experiments 2–4
    (:mod:`experiments.evaluate`: ``DIR/eval/<condition>/``);
 5. write ``DIR/metrics.json``, the figures ``DIR/figures/fig01…fig11*.png`` and ``DIR/report.md``
-   (Tables 2–7 beside the paper's figures; rendered from ``metrics.json``), and print a summary.
+   (Tables 2–7 beside the paper's figures; rendered from ``metrics.json``), and print a summary;
+6. ``--studies general_tracker ablation`` (default: none for ``quick`` and ``smoke``, both for
+   ``paper``; ``--studies`` alone: none): run each named extra study after the paper's experiments
+   into ``DIR/<study>/`` — ``general_tracker`` (issue 5, :mod:`experiments.general_tracker`: one
+   TD3-LSTM-BC on a distribution of references, scored on held-out ones) and ``ablation`` (issue 7,
+   :mod:`experiments.ablation`: BC only / BC + TD3 / BC + TD3+BC against the expert) — and append
+   each one's table, with a paragraph explaining it, as its own section of ``DIR/report.md``,
+   rendered from the study's JSON (``DIR/<study>/<study>.json``). The ``smoke`` preset runs them at
+   tiny sizes (``Preset.study_sizes``), the others at the studies' own defaults (the README's).
 
 Presets (``--preset``): ``quick`` (the default; every algorithm on 4 seeds in under 10 minutes on a
 2-core CPU, compilation included; PD expert), ``paper`` (the paper's protocol: 1000 episodes × 4 seeds
@@ -24,10 +32,12 @@ the tests). Every flag overrides the preset: ``--algorithms td3 td3_lstm_bc --se
 the training task as ``--env.FIELD``.
 
 Resumable: every stage leaves a marker (``DIR/<algorithm>/sweep_done.json``, the expert file's
-metadata, ``DIR/eval/<condition>/metrics.json``, ``DIR/metrics.json``) holding a digest of its inputs;
-running the same command again skips what is done, and an interrupted training continues from the
-runner's latest checkpoint. A different configuration in the same ``--out`` is refused (use another
-``--out``, or ``--no-resume`` to redo everything there).
+metadata, ``DIR/eval/<condition>/metrics.json``, ``DIR/metrics.json``, ``DIR/<study>/sweep_study.json``
+with the study's full arguments) holding a digest of its inputs; running the same command again skips
+what is done, and an interrupted training continues from the runner's latest checkpoint (the general
+tracker's too). A different configuration in the same ``--out`` is refused, a study's included
+(use another ``--out``, or ``--no-resume`` to redo everything there); adding a study to a finished
+run only runs that study.
 
 Exit status: 0 done, 1 a training failed, 2 bad arguments.
 """
@@ -63,6 +73,10 @@ from uavjax.envs.uav_env import EnvConfig
 PIPELINE_ORDER: tuple[str, ...] = ("ddpg", "td3", "td3_lstm", "td3_bc", "td3_lstm_bc")
 EXPERT_SOURCES: tuple[str, ...] = ("td3", "td3_lstm")
 FORMAT_VERSION = 1
+STUDIES: tuple[str, ...] = ("general_tracker", "ablation")
+"""The extra studies ``--studies`` can run after the paper's experiments (issues 5 and 7)."""
+STUDY_OUTPUT: dict[str, str] = {"general_tracker": "general_tracker.json", "ablation": "ablation.json"}
+"""Each study's result file in ``DIR/<study>/`` (its report section is rendered from it)."""
 
 
 # -- presets --------------------------------------------------------------------------------------
@@ -81,6 +95,11 @@ class Preset:
     expert_episodes: int = 64
     expert_noise: float = 0.5
     noise_seeds: int = 5
+    studies: tuple[str, ...] = ()
+    """Extra studies run by default (``--studies``)."""
+    study_sizes: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    """Per study, the arguments passed to it (field names of its command line; the rest keep the
+    study's own defaults)."""
 
 
 PRESETS: dict[str, Preset] = {
@@ -102,6 +121,7 @@ PRESETS: dict[str, Preset] = {
         episodes={a: 1000 for a in PIPELINE_ORDER},
         train={"num_envs": 8, "updates_per_step": 8, "buffer_steps": 8000, "chunk_rounds": 5},
         expert="trained", expert_episodes=64, noise_seeds=10,
+        studies=STUDIES,  # at the studies' own (README) sizes
     ),
     # Tiny, for the tests: every stage runs, nothing learns much.
     "smoke": Preset(
@@ -112,6 +132,15 @@ PRESETS: dict[str, Preset] = {
                "critic_hidden": (16,), "lstm_size": 8, "bc_steps": 20, "chunk_rounds": 2},
         per_algorithm={"td3_lstm": {"window": 4}, "td3_lstm_bc": {"window": 4}},
         expert="pd", expert_episodes=4, noise_seeds=2,
+        # Not run by default; with --studies, each at a size that runs in well under a minute.
+        study_sizes={
+            "general_tracker": {"seeds": 2, "episodes": 32, "bc_steps": 20, "bc_batch_size": 32,
+                                "lstm_size": 8, "actor_hidden": [16], "expert_episodes": 2,
+                                "references": ["spiral/test", "spiral/default"]},
+            "ablation": {"seeds": 2, "episodes": 8, "num_envs": 4, "experts": ["pd"], "bc_steps": 20,
+                         "batch_size": 32, "bc_batch_size": 32, "lstm_size": 8, "actor_hidden": [16],
+                         "critic_hidden": [16], "expert_episodes": 4, "noise_episodes": 2},
+        },
     ),
 }
 
@@ -133,6 +162,7 @@ def _train_overrides():
 
 TrainOverrides = _train_overrides()
 AlgorithmName = Literal[ALGORITHMS]  # type: ignore[valid-type]
+StudyName = Literal[STUDIES]  # type: ignore[valid-type]
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -164,6 +194,11 @@ class Options:
     noise_seeds: Annotated[Optional[int], tyro.conf.arg(
         help="Experiment 3: noise episodes averaged per policy (keys 0 … n-1)")] = None
     disturbance: Annotated[float, tyro.conf.arg(help="Experiment 3: action noise σ")] = 0.5
+    studies: Annotated[Optional[tuple[StudyName, ...]], tyro.conf.arg(
+        help="extra studies run after the paper's experiments, each into DIR/<study>/ and as its own "
+             "section of report.md: general_tracker (issue 5), ablation (issue 7); '--studies' alone "
+             "runs none (default: the preset's: quick/smoke none, paper both; smoke runs them at tiny "
+             "sizes, the others at the studies' own)")] = None
     generalisation_dt: Annotated[float, tyro.conf.arg(help="Experiment 4: step length, s")] = 0.05
     resume: Annotated[bool, tyro.conf.arg(
         help="skip finished stages and continue interrupted trainings (--no-resume redoes all)")] = True
@@ -194,6 +229,7 @@ class Plan:
     conditions: list[Condition]
     notes: list[str]
     command: str
+    studies: dict[str, dict] = dataclasses.field(default_factory=dict)  # name -> resolved arguments
 
     def config_dict(self) -> dict:
         return {"format_version": FORMAT_VERSION, "name": self.name, "preset": self.preset,
@@ -279,9 +315,40 @@ def make_plan(options: Options, argv: list[str] | None = None) -> Plan:
     conditions = paper_conditions(train_env, options.disturbance, noise_seeds, options.generalisation_dt)
     out = options.out if options.out is not None else Path("runs") / options.preset
     command = "python -m experiments.sweep" + ("" if not argv else " " + shlex.join(argv))
+    names = options.studies if options.studies is not None else preset.studies
+    studies = {name: study_args(name, preset.study_sizes.get(name, {})) for name in dict.fromkeys(names)}
     return Plan(name=out.name, preset=options.preset, out=out, algorithms=algorithms,
                 trained=trained_order, seeds=tuple(range(seeds)), configs=configs, train_env=train_env,
-                expert=expert, conditions=conditions, notes=notes, command=command)
+                expert=expert, conditions=conditions, notes=notes, command=command, studies=studies)
+
+
+def _flags(args: dict) -> list[str]:
+    """A study's argument dict as command-line flags (``None``: left at the study's default)."""
+    argv: list[str] = []
+    for key, value in args.items():
+        if value is None:
+            continue
+        argv.append("--" + key.replace("_", "-"))
+        argv += [str(v) for v in value] if isinstance(value, (list, tuple)) else [str(value)]
+    return argv
+
+
+def study_args(name: str, sizes: dict) -> dict:
+    """Every argument of study ``name`` (``sizes`` over its defaults), as stored in its marker."""
+    if name == "general_tracker":
+        from experiments import general_tracker
+
+        try:
+            namespace = general_tracker.parser().parse_args(_flags(sizes))
+        except SystemExit:
+            raise UsageError(f"study general_tracker: bad arguments {sizes}") from None
+        return _jsonable(general_tracker.study_args(namespace))
+    from experiments import ablation
+
+    try:
+        return ablation.args_dict(ablation.args_from_dict(sizes))
+    except TypeError as e:
+        raise UsageError(f"study ablation: bad arguments {sizes}: {e}") from None
 
 
 # -- helpers --------------------------------------------------------------------------------------
@@ -570,6 +637,102 @@ def report_stage(plan: Plan, markers: dict, expert_meta: dict | None, cond_resul
     return loaded
 
 
+def _study_marker(plan: Plan, name: str) -> Path:
+    return plan.out / name / "sweep_study.json"
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _check_studies(plan: Plan, resume: bool) -> None:
+    """Refuse a study whose directory holds one run with other arguments (before anything runs)."""
+    if not resume:
+        return
+    for name, args in plan.studies.items():
+        path = _study_marker(plan, name)
+        old = _read_json(path)
+        if old is None:
+            continue
+        old_args = old.get("args") if isinstance(old.get("args"), dict) else {}
+        if _jsonable(old_args) != _jsonable(args):
+            keys = sorted(k for k in set(old_args) | set(args) if old_args.get(k) != args.get(k))
+            raise UsageError(f"{path} holds another configuration of the {name} study (differs in "
+                             f"{keys}): use another --out, or --no-resume to redo everything in this "
+                             "directory")
+
+
+def _describe_study(name: str, args: dict) -> str:
+    if name == "general_tracker":
+        return (f"study general_tracker (issue 5): TD3-LSTM-BC on the reference distribution, "
+                f"{args['seeds']} seed(s) x {args['episodes']} episodes after {args['bc_steps']} BC updates "
+                f"on {args['expert_episodes']} PD-expert episodes")
+    return (f"study ablation (issue 7): {args['algorithm']}, {args['seeds']} seed(s) x "
+            f"{args['episodes'] or TrainConfig(algorithm=args['algorithm']).episodes} episodes, experts "
+            f"{', '.join(args['experts'])}, methods {', '.join(args['methods'])}")
+
+
+def study_stage(plan: Plan, name: str, resume: bool, stages: Stages) -> dict:
+    """Run study ``name`` into ``DIR/<name>/`` (skipped when its marker says it ran with these
+    arguments and its output is the one it wrote); returns its loaded result JSON."""
+    args = plan.studies[name]
+    out = plan.out / name
+    output = out / STUDY_OUTPUT[name]
+    marker_path = _study_marker(plan, name)
+    digest = _digest({"study": name, "args": args})
+    marker = _read_json(marker_path) if resume else None
+    what = _describe_study(name, args)
+    if (marker is not None and marker.get("done") and marker.get("digest") == digest
+            and output.exists() and marker.get("output_sha256") == _sha256(output)):
+        stages.start(what + " — done already, skipped")
+        return json.loads(output.read_text())
+    stages.start(what)
+    started = {"study": name, "digest": digest, "args": args, "done": False}
+    _write_json(marker_path, started)
+    t = time.perf_counter()
+    if name == "general_tracker":
+        from experiments import general_tracker
+
+        argv = _flags(args) + ["--out", str(out)] + ([] if resume else ["--no-resume", "--overwrite"])
+        code = general_tracker.main(argv)
+        if code != 0:
+            raise RuntimeError(f"study general_tracker failed (exit status {code}; "
+                               f"python -m experiments.general_tracker {shlex.join(argv)})")
+    else:
+        from experiments import ablation
+
+        ablation.main(dataclasses.replace(ablation.args_from_dict(args), out=out))
+    if not output.exists():
+        raise RuntimeError(f"study {name} wrote no {output}")
+    _write_json(marker_path, {**started, "done": True, "output": output.name,
+                              "output_sha256": _sha256(output),
+                              "wall_seconds": time.perf_counter() - t})
+    stages.info(f"{name}: wrote {output} in {time.perf_counter() - t:.0f} s")
+    return json.loads(output.read_text())
+
+
+def studies_report_stage(plan: Plan, metrics: dict, results: dict[str, dict], stages: Stages) -> None:
+    """``report.md`` as the paper's report followed by one section per study of this plan (rendered
+    from the studies' JSON). Written only when it differs, so a rerun touches nothing."""
+    from experiments import report
+
+    path = plan.out / "report.md"
+    text = report.render_report(metrics, results)
+    old = path.read_text() if path.exists() else None
+    what = f"report.md: sections of {', '.join(results)}" if results else None
+    if old == text:
+        if what:
+            stages.start(what + " — done already")
+        return
+    if what:
+        stages.start(what)
+    tmp = path.with_name(".report.md.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    if what:
+        stages.info(f"wrote {path}")
+
+
 # -- main -----------------------------------------------------------------------------------------
 def _check_config(plan: Plan, resume: bool) -> None:
     path = plan.out / "config.json"
@@ -590,13 +753,16 @@ def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures
     t0 = time.perf_counter()
     bc = [a for a in plan.trained if a.endswith("_bc")]
     first = [a for a in plan.trained if not a.endswith("_bc")]
-    stages = Stages(len(plan.trained) + (1 if bc else 0) + len(plan.conditions) + 1)
+    stages = Stages(len(plan.trained) + (1 if bc else 0) + len(plan.conditions) + 1
+                    + (len(plan.studies) + 1 if plan.studies else 0))
     print(f"sweep '{plan.name}' (preset {plan.preset}) in {plan.out}: "
           + ", ".join(f"{LABELS[a]} {plan.configs[a].episodes} ep" for a in plan.trained)
-          + f", {len(plan.seeds)} seed(s)", flush=True)
+          + f", {len(plan.seeds)} seed(s)"
+          + (f"; then the studies {', '.join(plan.studies)}" if plan.studies else ""), flush=True)
     for note in plan.notes:
         print(f"note: {note}", flush=True)
     _check_config(plan, resume)
+    _check_studies(plan, resume)
     markers: dict[str, dict] = {}
     for alg in first:
         markers[alg] = train_stage(plan, alg, None, None, resume, progress, stages)
@@ -615,6 +781,8 @@ def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures
                                        log=Stages.info)
         cond_results[cond.name] = result
     metrics = report_stage(plan, markers, expert_meta, cond_results, resume, figures, stages)
+    studies = {name: study_stage(plan, name, resume, stages) for name in plan.studies}
+    studies_report_stage(plan, metrics, studies, stages)
     from experiments import report
 
     print(report.summary_table(metrics), flush=True)

@@ -176,6 +176,105 @@ def test_another_configuration_in_the_same_directory_is_refused(sweep_dir, capsy
     assert "another configuration" in err and "seeds" in err
 
 
+def _table_rows(section: str) -> list[list[str]]:
+    return [[c.strip() for c in line.strip().strip("|").split("|")]
+            for line in section.splitlines() if line.startswith("| ") and not line.startswith("| ---")]
+
+
+def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_path, monkeypatch, capsys):
+    """``--studies general_tracker ablation`` on a copy of the smoke sweep (its paper stages are done
+    already): each study runs at the smoke preset's tiny size into DIR/<study>/, report.md gains one
+    section per study whose numbers are those of the study's JSON, a rerun skips them and touches
+    nothing, and other study arguments in the same directory are refused."""
+    import dataclasses
+    import shutil
+
+    import numpy as np
+
+    from experiments import ablation, general_tracker, sweep
+    from experiments.report import render_report
+
+    out = tmp_path / "smoke"
+    shutil.copytree(sweep_dir, out)
+    args = ["experiments.sweep", "--preset", "smoke", "--out", str(out), "--no-progress",
+            "--studies", "general_tracker", "ablation"]
+    t = time.perf_counter()
+    proc = _run(args)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    print(f"studies: {time.perf_counter() - t:.0f} s")
+    stage_lines = [line for line in proc.stdout.splitlines() if line.startswith("[sweep ")]
+    assert len(stage_lines) == 13
+    assert all("done already" in line for line in stage_lines[:10] if "evaluate:" not in line)
+    assert "study general_tracker" in stage_lines[10] and "study ablation" in stage_lines[11]
+
+    gt = json.loads((out / "general_tracker" / "general_tracker.json").read_text())
+    ab = json.loads((out / "ablation" / "ablation.json").read_text())
+    assert (out / "general_tracker" / "general_tracker.md").read_text() == general_tracker.render(gt)
+    ab_args = ablation.args_from_dict(ab["args"])
+    assert ab_args.seeds == 2 and ab_args.episodes == 8 and ab_args.experts == ("pd",)
+    assert (out / "ablation" / "ablation.md").read_text() == ablation.markdown(ab, ab_args) + "\n"
+    for name in ("general_tracker", "ablation"):
+        marker = json.loads((out / name / "sweep_study.json").read_text())
+        assert marker["done"] and marker["args"] == sweep.make_plan(sweep.Options(
+            preset="smoke", studies=(name,))).studies[name]
+
+    # report.md: the paper's report unchanged, then one section per study, rendered from their JSON.
+    text = (out / "report.md").read_text()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert text.startswith(render_report(metrics))
+    assert text == render_report(metrics, {"general_tracker": gt, "ablation": ab})
+    gt_title = "## Extra study: a general tracker (issue 5)"
+    ab_title = "## Extra study: does the online phase improve on its expert? (issue 7 ablation)"
+    assert text.count(gt_title) == 1 and text.count(ab_title) == 1
+    gt_section = text.split(gt_title)[1].split(ab_title)[0]
+    ab_section = text.split(ab_title)[1]
+
+    # General tracker: one row per evaluated reference, every cell the JSON's line.
+    rows = _table_rows(gt_section)[1:]
+    assert [r[0] for r in rows] == ["spiral/test", "spiral/default"]
+    assert [r[0] for r in rows] == [line["reference"] for line in gt["lines"]]
+    for row, line in zip(rows, gt["lines"]):
+        assert len(line["policy_per_seed"]) == 2
+        assert row[2] == f"{line['policy_mean']:.5f} ± {line['policy_std']:.5f}"
+        assert row[3] == f"{line['pd_observation']:.5f}" and row[4] == f"{line['ratio']:.2f}"
+        assert row[5] == ("yes" if line["passes"] else "**no**")
+        assert row[6] == f"{line['pd_oracle']:.5f}" and row[7] == f"{line['limit']:.5f}"
+        assert line["policy_mean"] == pytest.approx(float(np.mean(line["policy_per_seed"])))
+    assert ("met" if gt["accepted"] else "NOT met") in gt_section.split("Acceptance")[1]
+
+    # Ablation: the expert rows, every method's mean ± std over the per-seed figures, the limit.
+    rows = {(r[0], r[1]): r[2:] for r in _table_rows(ab_section)[1:]}
+    conditions = list(ablation.CONDITIONS)
+    for key, label in (("expert", "expert itself (gains for each condition's dt)"),
+                       ("expert_as_cloned", "expert as cloned (dt 0.1 gains)")):
+        assert rows[("pd", label)][:3] == [f"{ab['pd'][key][c]:.4f}" for c in conditions]
+    for method in ("bc_only", "bc_td3", "bc_td3bc"):
+        per_seed = ab["pd"][method]
+        assert rows[("pd", method)][:4] == [f"{np.mean(per_seed[c]):.4f} ± {np.std(per_seed[c]):.4f}"
+                                            for c in conditions] + [f"{max(per_seed['clean']):.4f}"]
+        assert all(len(per_seed[c]) == 2 for c in conditions)
+    assert rows[("—", "optimal-control limit")][0] == f"{ab['limit_clean']:.4f}"
+
+    # Rerun: both studies and the report skipped, not a file written or touched.
+    before = _snapshot(out)
+    proc = _run(args)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    stage_lines = [line for line in proc.stdout.splitlines() if line.startswith("[sweep ")]
+    assert len(stage_lines) == 13
+    assert all("done already" in line for line in stage_lines if "evaluate:" not in line), stage_lines
+    assert _snapshot(out) == before
+
+    # Other arguments of a study in the same directory: refused before anything runs.
+    smoke = sweep.PRESETS["smoke"]
+    sizes = {**smoke.study_sizes, "general_tracker": {**smoke.study_sizes["general_tracker"], "seeds": 1}}
+    monkeypatch.setitem(sweep.PRESETS, "smoke", dataclasses.replace(smoke, study_sizes=sizes))
+    capsys.readouterr()
+    assert sweep.main(args[1:]) == 2
+    err = capsys.readouterr().err
+    assert "another configuration of the general_tracker study" in err and "seeds" in err
+    assert _snapshot(out) == before
+
+
 def test_evaluate_cli_any_condition(sweep_dir):
     proc = _run(["experiments.evaluate", "--run", str(sweep_dir), "--dt", "0.05", "--action-noise-std",
                  "0.5", "--noise-seeds", "2", "--algorithms", "td3", "--no-figures"])
@@ -240,8 +339,14 @@ def test_presets_and_overrides():
     assert quick.preset == "quick" and quick.out == Path("runs/quick") and len(quick.seeds) == 4
     assert quick.algorithms == ("td3_lstm_bc", "td3_bc", "td3_lstm", "td3", "ddpg")
     assert quick.expert["spec"] == "pd"
+    assert quick.studies == {} and make_plan(Options(preset="smoke")).studies == {}
     paper = make_plan(Options(preset="paper"))
     assert paper.expert["spec"] == "trained"
+    assert list(paper.studies) == ["general_tracker", "ablation"]  # at the studies' own sizes
+    assert paper.studies["ablation"]["seeds"] == 4 and paper.studies["general_tracker"]["bc_steps"] == 60000
+    assert make_plan(Options(preset="paper", studies=())).studies == {}
+    assert list(make_plan(Options(studies=("ablation", "general_tracker", "ablation"))).studies) == [
+        "ablation", "general_tracker"]
     for config in paper.configs.values():
         assert config.episodes == 1000 and config.rounds * config.num_envs == 1000
         assert config.rounds % config.chunk_rounds == 0
