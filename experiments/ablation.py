@@ -1,12 +1,14 @@
 """Does the online phase improve on its expert? (issue 7 ablation)
 
 For each expert (the observation-only PD controller with its default deadbeat gains, and the plain
-linear PD), trains TD3-LSTM-BC on 4 seeds three ways — behaviour cloning only, BC followed by plain
-TD3 (the paper's Algorithm 1), BC followed by the TD3+BC-regularised online phase (this project's
-default) — and evaluates every policy deterministically on the spiral (SPEC §4), under the paper's
+linear PD), trains TD3-LSTM-BC on 4 seeds four ways (:data:`METHODS`) — behaviour cloning only, BC
+followed by plain TD3 (the paper's Algorithm 1), BC followed by the TD3+BC-regularised online phase
+(this project's default), and the same with 3-step targets, 3 critic updates per lockstep step and
+α = 5 — and evaluates every policy deterministically on the spiral (SPEC §4), under the paper's
 action noise (σ = 0.5, 8 noise seeds) and at dt 0.05, beside the expert itself and the limit.
 
-    python -m experiments.ablation [--algorithm td3_lstm_bc] [--seeds 4] [--episodes 2048]
+    python -m experiments.ablation [--algorithm td3_lstm_bc] [--seeds 4] [--episodes 1024]
+    python -m experiments.ablation --algorithm td3_bc --experts pd --methods bc_only bc_td3 bc_td3bc
 
 Writes ``OUT/ablation.json`` (the per-seed figures and, under ``args``, the arguments) and
 ``OUT/ablation.md`` (the Markdown table of :func:`markdown`, also printed). The size flags
@@ -40,6 +42,17 @@ CONDITIONS = {
 NOISE_EPISODES = 8
 
 
+METHODS: dict[str, dict] = {
+    "bc_only": {"bc_regularisation": "td3bc"},   # Phase 1 only (the online phase is not run)
+    "bc_td3": {"bc_regularisation": "none"},     # Algorithm 1: BC, then plain TD3
+    "bc_td3bc": {"bc_regularisation": "td3bc"},  # the default: TD3+BC-regularised online phase
+    # The default with a better-fitted critic: 3-step targets, 3 updates per lockstep step, α 5.
+    "bc_td3bc_nstep": {"bc_regularisation": "td3bc", "n_step": 3, "updates_per_step": 3,
+                       "td3bc_alpha": 5.0},
+}
+"""The online phases compared: TrainConfig overrides per method."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Args:
     """The ablation's arguments. The sizes (``num_envs`` … ``critic_hidden``; ``None``: TrainConfig's
@@ -49,7 +62,7 @@ class Args:
     seeds: int = 4
     episodes: int | None = None
     experts: tuple[str, ...] = ("pd", "pd_linear")
-    methods: tuple[str, ...] = ("bc_only", "bc_td3", "bc_td3bc")
+    methods: tuple[str, ...] = ("bc_only", "bc_td3", "bc_td3bc", "bc_td3bc_nstep")
     out: Path = Path("runs/ablation")
     num_envs: int | None = None
     bc_steps: int | None = None
@@ -125,6 +138,12 @@ def collect_expert(name: str, config: TrainConfig, episodes: int = 64) -> expert
 
 
 def main(args: Args) -> None:
+    unknown = [m for m in args.methods if m not in METHODS]
+    if unknown:
+        raise SystemExit(f"--methods: unknown {unknown}; known: {list(METHODS)}")
+    unknown = [e for e in args.experts if e not in ("pd", "pd_linear")]
+    if unknown:
+        raise SystemExit(f"--experts: unknown {unknown}; known: ['pd', 'pd_linear']")
     args.out.mkdir(parents=True, exist_ok=True)
     results: dict = {}
     for expert_name in args.experts:
@@ -146,8 +165,7 @@ def main(args: Args) -> None:
         keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(args.seeds))
         for method in args.methods:
             t0 = time.time()
-            reg = {"bc_only": "td3bc", "bc_td3": "none", "bc_td3bc": "td3bc"}[method]
-            config = base.replace(bc_regularisation=reg)
+            config = base.replace(**METHODS[method])
             trainer = make_train(config)
             state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(keys, dataset)
             state, _ = jax.jit(jax.vmap(trainer.pretrain))(state)
@@ -175,9 +193,9 @@ def markdown(results: dict, args: Args) -> str:
     for expert_name in args.experts:
         r = results[expert_name]
         lines.append(f"| {expert_name} | expert itself (gains for each condition's dt) | "
-                     + " | ".join(fmt(r["expert"][c]) for c in CONDITIONS) + " | |")
+                     + " | ".join(fmt(r["expert"][c]) for c in CONDITIONS) + " | | |")
         lines.append(f"| {expert_name} | expert as cloned (dt 0.1 gains) | "
-                     + " | ".join(fmt(r["expert_as_cloned"][c]) for c in CONDITIONS) + " | |")
+                     + " | ".join(fmt(r["expert_as_cloned"][c]) for c in CONDITIONS) + " | | |")
         for method in args.methods:
             m = r[method]
             # Same seeds, same dataset, same Phase 1: bc_only holds each seed's BC starting point.
