@@ -791,6 +791,23 @@ def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures
     return metrics
 
 
+def check_out_dir(out: Path) -> None:
+    """Refuse, before anything runs, an ``--out`` that cannot become a writable directory: an existing
+    file, a path under a file, or a directory (or first existing ancestor) without write access."""
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"--out {path}: exists and is not a directory")
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise UsageError(f"--out {path}: {probe} is a file, so no directory can be made below it")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {path}: {probe} is not writable")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     from experiments.cli import parse
@@ -801,6 +818,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         plan = make_plan(options, argv)
+        check_out_dir(plan.out)
         from uavjax.runner import check_chunking
 
         for config in plan.configs.values():

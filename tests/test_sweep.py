@@ -363,6 +363,18 @@ def test_presets_and_overrides():
     assert plan.seeds == (0, 1) and plan.out == Path("runs/x")
 
 
+def test_unusable_out_dir_is_refused_before_anything_runs(tmp_path, capsys):
+    from experiments import sweep
+
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for out, says in ((a_file, "is not a directory"), (a_file / "run", "is a file")):
+        assert sweep.main(["--preset", "smoke", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "--out" in err and says in err, err
+    assert not any(p.name != "a_file" for p in tmp_path.iterdir())
+
+
 def test_cli_help_and_bad_arguments(capsys):
     from experiments import evaluate, sweep
 
