@@ -88,8 +88,12 @@ def train_config(args: Args) -> TrainConfig:
 
 
 def args_dict(args: Args) -> dict:
-    """The arguments that define the study (all but ``out``), JSON-ready."""
-    return json.loads(json.dumps({k: v for k, v in dataclasses.asdict(args).items() if k != "out"}))
+    """The arguments that define the study (all but ``out``), JSON-ready; ``episodes`` resolved to
+    the number the run uses (so that a change of TrainConfig's default shows as a different study)."""
+    d = {k: v for k, v in dataclasses.asdict(args).items() if k != "out"}
+    if d["episodes"] is None:
+        d["episodes"] = train_config(args).episodes
+    return json.loads(json.dumps(d))
 
 
 def args_from_dict(d: dict) -> Args:
