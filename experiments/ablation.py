@@ -52,6 +52,19 @@ METHODS: dict[str, dict] = {
 }
 """The online phases compared: TrainConfig overrides per method."""
 
+METHOD_DESCRIPTIONS: dict[str, str] = {
+    "bc_only": "no online phase",
+    "bc_td3": "{episodes} online episodes of plain TD3, the paper's Algorithm 1",
+    "bc_td3bc": "{episodes} online episodes regularised by TD3+BC, this project's default",
+    "bc_td3bc_nstep": "{episodes} online episodes regularised by TD3+BC with 3-step targets, 3 critic "
+                      "updates per lockstep step and α = 5",
+}
+"""One phrase per :data:`METHODS` entry for reports (``{episodes}``: the online episodes)."""
+
+EXPERTS: dict[str, str] = {"pd": "the observation-only PD controller with its deadbeat gains",
+                           "pd_linear": "the plain linear PD"}
+"""The experts a study can clone, with a phrase for reports."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Args:
@@ -145,9 +158,9 @@ def main(args: Args) -> None:
     unknown = [m for m in args.methods if m not in METHODS]
     if unknown:
         raise SystemExit(f"--methods: unknown {unknown}; known: {list(METHODS)}")
-    unknown = [e for e in args.experts if e not in ("pd", "pd_linear")]
+    unknown = [e for e in args.experts if e not in EXPERTS]
     if unknown:
-        raise SystemExit(f"--experts: unknown {unknown}; known: ['pd', 'pd_linear']")
+        raise SystemExit(f"--experts: unknown {unknown}; known: {list(EXPERTS)}")
     args.out.mkdir(parents=True, exist_ok=True)
     results: dict = {}
     for expert_name in args.experts:

@@ -69,3 +69,18 @@ def parse(cls: Any, argv: Sequence[str] | None, *, prog: str, description: str) 
 
 
 __all__ = ["box_message", "one_line", "parse"]
+
+
+def parse_trajectory_params(pairs: Sequence[str], flag: str = "--env.trajectory-params") -> tuple:
+    """``["radius=3", "rate=0.5"]`` -> ``(("radius", 3.0), ("rate", 0.5))``; a ``ValueError`` naming
+    ``flag`` for an item that is not ``NAME=VALUE`` with a number ``VALUE``."""
+    out = []
+    for item in pairs:
+        name, sep, value = str(item).partition("=")
+        try:
+            out.append((name.strip(), float(value)))
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise ValueError(f"{flag}: {item!r} is not NAME=VALUE with a number VALUE")
+    return tuple(out)

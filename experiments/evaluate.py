@@ -44,6 +44,7 @@ import numpy as np
 import tyro
 
 from uavjax.envs.uav_env import INITIAL_STATES, EnvConfig
+from experiments.cli import parse_trajectory_params
 
 ALGORITHM_ORDER: tuple[str, ...] = ("td3_lstm_bc", "td3_bc", "td3_lstm", "td3", "ddpg")
 """The paper's column order (Tables 2–7)."""
@@ -490,24 +491,12 @@ class Options:
     env: Annotated[EnvOverrides, tyro.conf.arg(name="")] = dataclasses.field(default_factory=EnvOverrides)
 
 
-def parse_trajectory_params(pairs: Sequence[str]) -> tuple:
-    out = []
-    for item in pairs:
-        key, sep, value = str(item).partition("=")
-        try:
-            out.append((key.strip(), float(value)))
-        except ValueError:
-            sep = ""
-        if not sep or not key.strip():
-            raise ValueError(f"trajectory-params: {item!r} is not NAME=VALUE with a number VALUE")
-    return tuple(out)
-
-
 def condition_from_options(options: Options, base: EnvConfig) -> Condition:
     base = base.evaluation_config()
     given = {k: v for k, v in dataclasses.asdict(options.env).items() if v is not None}
     if "trajectory_params" in given:
-        given["trajectory_params"] = parse_trajectory_params(given["trajectory_params"])
+        given["trajectory_params"] = parse_trajectory_params(given["trajectory_params"],
+                                                              "--trajectory-params")
     if "trajectory" in given and given["trajectory"] != base.trajectory and "trajectory_params" not in given:
         given["trajectory_params"] = ()  # the training family's parameters do not fit another family
     if "episode_steps" not in given and "dt" in given:

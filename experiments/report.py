@@ -188,13 +188,6 @@ def general_tracker_section(data: dict) -> str:
     ])
 
 
-ABLATION_EXPERTS = {"pd": "the observation-only PD controller with its deadbeat gains",
-                    "pd_linear": "the plain linear PD"}
-ABLATION_METHODS = {"bc_only": "no online phase",
-                    "bc_td3": "{episodes} online episodes of plain TD3, the paper's Algorithm 1",
-                    "bc_td3bc": "{episodes} online episodes regularised by TD3+BC, this project's default"}
-
-
 def ablation_section(data: dict) -> str:
     """The report section of the ablation study, from its ``ablation.json``."""
     from experiments import ablation
@@ -206,11 +199,11 @@ def ablation_section(data: dict) -> str:
     return "\n".join([
         "## Extra study: does the online phase improve on its expert? (issue 7 ablation)",
         "",
-        f"For each expert ({'; '.join(f'`{e}`, {ABLATION_EXPERTS.get(e, e)}' for e in args.experts)}), "
+        f"For each expert ({'; '.join(f'`{e}`, {ablation.EXPERTS.get(e, e)}' for e in args.experts)}), "
         f"{args.expert_episodes} DAgger-style expert episodes (half from random starts, half from rest) "
         f"are cloned into {LABELS.get(args.algorithm, args.algorithm)} on {args.seeds} seed(s) "
         f"({config.get('bc_steps', '?')} behaviour-cloning updates), then trained as "
-        + ", ".join(f"`{m}` ({ABLATION_METHODS.get(m, m).format(episodes=episodes)})" for m in args.methods)
+        + ", ".join(f"`{m}` ({ablation.METHOD_DESCRIPTIONS.get(m, m).format(episodes=episodes)})" for m in args.methods)
         + ". Every policy is scored deterministically on the spiral (dt 0.1, 200 steps), under "
         f"the paper's action noise σ = 0.5 (mean over {noise_episodes} noise episodes) and at dt 0.05 "
         "(400 steps), beside the expert (with the gains for each condition's dt, and as cloned, with "

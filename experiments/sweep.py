@@ -66,7 +66,8 @@ import tyro
 
 from experiments.evaluate import (ALGORITHM_ORDER, LABELS, EnvOverrides, Condition, env_dict,
                                   env_from_dict, evaluate_condition, fmt, load_episodes,
-                                  normal_condition, paper_conditions, parse_trajectory_params)
+                                  normal_condition, paper_conditions)
+from experiments.cli import parse_trajectory_params
 from uavjax.config import ALGORITHMS, ConfigError, TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 

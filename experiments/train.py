@@ -32,6 +32,7 @@ import tyro
 
 from uavjax.config import ALGORITHMS, BC_REGULARISATIONS, CRITIC_INPUTS, ConfigError, TrainConfig
 from uavjax.envs.uav_env import INITIAL_STATES, EnvConfig
+from experiments.cli import parse_trajectory_params
 
 EXPERT_FILE = "expert_pd.npz"
 
@@ -133,24 +134,11 @@ class UsageError(ValueError):
     pass
 
 
-def _trajectory_params(pairs) -> tuple:
-    out = []
-    for item in pairs:
-        name, sep, value = str(item).partition("=")
-        try:
-            out.append((name.strip(), float(value)))
-        except ValueError:
-            sep = ""
-        if not sep or not name.strip():
-            raise UsageError(f"--env.trajectory-params: {item!r} is not NAME=VALUE with a number VALUE")
-    return tuple(out)
-
-
 def build_config(options: Options) -> TrainConfig:
     """The validated :class:`TrainConfig` of the parsed flags (``ConfigError``/``ValueError`` if invalid)."""
     fields = dataclasses.asdict(options.config)
     env = fields.pop("env")
-    env["trajectory_params"] = _trajectory_params(env["trajectory_params"])
+    env["trajectory_params"] = parse_trajectory_params(env["trajectory_params"])
     return TrainConfig(env=EnvConfig(**env), **fields)
 
 
