@@ -206,7 +206,7 @@ def discover_policies(run_dir: Path, algorithms: Sequence[str] | None = None) ->
     for alg in ALGORITHM_ORDER:
         if algorithms is not None and alg not in algorithms:
             continue
-        dirs = sorted((p.parent for p in (run_dir / alg).glob("seed_*/policy/policy.json")),
+        dirs = sorted((p.parent for p in (Path(run_dir) / alg).glob("seed_*/policy/policy.json")),
                       key=lambda p: _seed_number(p.parent))
         if dirs:
             out[alg] = dirs
@@ -215,7 +215,7 @@ def discover_policies(run_dir: Path, algorithms: Sequence[str] | None = None) ->
 
 def training_env(run_dir: Path, policies: dict[str, list[Path]]) -> EnvConfig:
     """The task the run trained on: ``config.json`` of a sweep, else the first policy's config."""
-    cfg = run_dir / "config.json"
+    cfg = Path(run_dir) / "config.json"
     if cfg.exists():
         d = json.loads(cfg.read_text())
         if "train_env" in d:

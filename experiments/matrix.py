@@ -33,7 +33,6 @@ import dataclasses
 import io
 import json
 import math
-import re
 import sys
 import time
 from pathlib import Path
@@ -41,13 +40,11 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from experiments.evaluate import (ALGORITHM_ORDER, LABELS, _seed_number,  # noqa: F401
+                                  _solve_limit, discover_policies, training_env)
 from uavjax.envs.disturbances import state_noise_std
 from uavjax.envs.uav_env import EnvConfig
 
-ALGORITHM_ORDER: tuple[str, ...] = ("td3_lstm_bc", "td3_bc", "td3_lstm", "td3", "ddpg")
-LABELS: dict[str, str] = {"td3_lstm_bc": "TD3-LSTM-BC", "td3_bc": "TD3-BC", "td3_lstm": "TD3-LSTM",
-                          "td3": "TD3", "ddpg": "DDPG", "pd_observation": "PD (obs.)",
-                          "pd_oracle": "PD (oracle)", "limit": "Limit (noise-free)"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,25 +75,6 @@ DISTURBANCES: dict[str, Disturbance] = {d.name: d for d in (
 """The matrix's disturbances (units: m/s², m, m/s, rad, rad/s, Hz; see :mod:`uavjax.envs.disturbances`).
 Observation noise is sensor noise on the vehicle's state (position and velocity std 0.02, attitude
 and angular velocity 0.005); the target, a known plan, is seen exactly."""
-
-
-# -- the run directory ----------------------------------------------------------------------------
-def _seed_number(path: Path) -> int:
-    m = re.fullmatch(r"seed_(\d+)", path.name)
-    return int(m.group(1)) if m else -1
-
-
-def discover_policies(run_dir: Path, algorithms: Sequence[str] | None = None) -> dict[str, list[Path]]:
-    """``{algorithm: [policy dir of each seed, by seed]}``, in the paper's order."""
-    out = {}
-    for alg in ALGORITHM_ORDER:
-        if algorithms is not None and alg not in algorithms:
-            continue
-        dirs = sorted((p.parent for p in (Path(run_dir) / alg).glob("seed_*/policy/policy.json")),
-                      key=lambda p: _seed_number(p.parent))
-        if dirs:
-            out[alg] = dirs
-    return out
 
 
 def base_env(train_env: EnvConfig) -> EnvConfig:
@@ -189,15 +167,8 @@ def _cell(values: np.ndarray) -> dict:
 
 def limit_figures(env: EnvConfig, family: str, params: dict) -> dict:
     """The noise-free optimal-control limit of one reference from rest (MAE: L1, RMSE: L2)."""
-    from uavjax.limit import optimal_control_limit
-
-    task = env.replace(trajectory=family, trajectory_params=tuple(params.items()))
-    l1 = optimal_control_limit(task, objective="l1")
-    l2 = optimal_control_limit(task, objective="l2")
-    return {"position_mae": l1.metrics["position"]["mae"]["overall"],
-            "position_rmse": l2.metrics["position"]["rmse"]["overall"],
-            "velocity_mae": l1.metrics["velocity"]["mae"]["overall"],
-            "velocity_rmse": l2.metrics["velocity"]["rmse"]["overall"]}
+    metrics, _ = _solve_limit(env.replace(trajectory=family, trajectory_params=tuple(params.items())))
+    return {f"{q}_{s}": metrics[q][s]["overall"] for q in ("position", "velocity") for s in ("mae", "rmse")}
 
 
 def evaluate_matrix(policies: dict[str, list[Path]], train_env: EnvConfig, *,
@@ -327,17 +298,6 @@ def csv_text(result: dict) -> str:
     return out.getvalue()
 
 
-def training_env(run_dir: Path, policies: dict[str, list[Path]]) -> EnvConfig:
-    """The run's training task: ``config.json`` of a sweep, else the first policy's config."""
-    cfg = Path(run_dir) / "config.json"
-    if cfg.exists():
-        d = json.loads(cfg.read_text())
-        if "train_env" in d:
-            return EnvConfig(**d["train_env"])
-    for dirs in policies.values():
-        meta = json.loads((dirs[0] / "policy.json").read_text())
-        return EnvConfig(**meta["train_config"]["env"])
-    return EnvConfig()
 
 
 def write_outputs(result: dict, out: Path) -> None:
