@@ -44,7 +44,7 @@ import numpy as np
 import tyro
 
 from uavjax.envs.uav_env import INITIAL_STATES, EnvConfig
-from experiments.cli import parse_trajectory_params
+from experiments.cli import one_line, parse_trajectory_params
 
 ALGORITHM_ORDER: tuple[str, ...] = ("td3_lstm_bc", "td3_bc", "td3_lstm", "td3", "ddpg")
 """The paper's column order (Tables 2–7)."""
@@ -544,7 +544,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         condition = condition_from_options(options, training_env(run_dir, policies))
     except ValueError as e:
-        print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
+        print(f"error: {one_line(e)}", file=sys.stderr)
         return 2
     print(f"[evaluate] {condition.name}: {condition.label}", file=sys.stderr)
     try:
@@ -556,7 +556,7 @@ def main(argv: list[str] | None = None) -> int:
         if options.figures:
             report.condition_figures(result, load_episodes(out), out, prefix="")
     except OSError as e:  # an unwritable run directory, a full disk
-        print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
+        print(f"error: {one_line(e)}", file=sys.stderr)
         return 1
     print(text)
     print(f"[evaluate] written to {out}", file=sys.stderr)

@@ -67,7 +67,7 @@ import tyro
 from experiments.evaluate import (ALGORITHM_ORDER, LABELS, EnvOverrides, Condition, env_dict,
                                   env_from_dict, evaluate_condition, fmt, load_episodes,
                                   normal_condition, paper_conditions)
-from experiments.cli import parse_trajectory_params
+from experiments.cli import one_line, parse_trajectory_params
 from uavjax.config import ALGORITHMS, ConfigError, TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 
@@ -240,10 +240,6 @@ class Plan:
                 "expert": self.expert, "conditions": [c.to_dict() for c in self.conditions]}
 
 
-def _largest_divisor(n: int, at_most: int) -> int:
-    return max(d for d in range(1, min(n, max(1, at_most)) + 1) if n % d == 0)
-
-
 def make_plan(options: Options, argv: list[str] | None = None) -> Plan:
     preset = PRESETS[options.preset]
     notes: list[str] = []
@@ -280,18 +276,18 @@ def make_plan(options: Options, argv: list[str] | None = None) -> Plan:
         episodes = options.episodes if options.episodes is not None else preset.episodes[alg]
         if episodes < 1:
             raise UsageError(f"--episodes = {episodes} is invalid: allowed an integer >= 1")
-        if episodes % num_envs:
+        # An invalid num_envs is left to TrainConfig, which names the field and the allowed range.
+        if isinstance(num_envs, int) and num_envs >= 1 and episodes % num_envs:
             rounded = math.ceil(episodes / num_envs) * num_envs
             notes.append(f"{alg}: {episodes} episodes is not a multiple of num_envs = {num_envs}; "
                          f"training {rounded}")
             episodes = rounded
-        rounds = episodes // num_envs
-        chunk = fields.get("chunk_rounds", TrainConfig.chunk_rounds)
-        if rounds % chunk:
-            new = _largest_divisor(rounds, chunk)
-            notes.append(f"{alg}: chunk_rounds {chunk} does not divide its {rounds} rounds; using {new}")
-            fields["chunk_rounds"] = new
-        configs[alg] = TrainConfig(algorithm=alg, env=train_env, episodes=episodes, **fields)
+        config = TrainConfig(algorithm=alg, env=train_env, episodes=episodes, **fields)
+        if config.rounds % config.chunk_rounds:
+            notes.append(f"{alg}: chunk_rounds {config.chunk_rounds} does not divide its "
+                         f"{config.rounds} rounds; using {config.rounds_per_chunk}")
+            config = config.replace(chunk_rounds=config.rounds_per_chunk)
+        configs[alg] = config
 
     expert = None
     if uses_bc:
@@ -820,19 +816,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         plan = make_plan(options, argv)
         check_out_dir(plan.out)
-        from uavjax.runner import check_chunking
-
-        for config in plan.configs.values():
-            check_chunking(config)
         run_sweep(plan, resume=options.resume, progress=options.progress, figures=options.figures)
     except ConfigMismatchError as e:
-        print(f"error: {' '.join(str(e).split())} (use another --out, or --no-resume)", file=sys.stderr)
+        print(f"error: {one_line(e)} (use another --out, or --no-resume)", file=sys.stderr)
         return 2
     except (NonFiniteError, CheckpointError, OutputError, OSError, RuntimeError) as e:
-        print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
+        print(f"error: {one_line(e)}", file=sys.stderr)
         return 1
     except (ConfigError, UsageError, ValueError) as e:
-        print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
+        print(f"error: {one_line(e)}", file=sys.stderr)
         return 2
     return 0
 

@@ -171,17 +171,16 @@ def make_pd_expert(config: TrainConfig, out: Path, episodes: int, noise: float, 
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.cli import parse
+    from experiments.cli import one_line, parse
 
     options = parse(Options, argv, prog="python -m experiments.train",
                     description=__doc__.split("\n\n")[0])
     from uavjax.checkpoint import CheckpointError, ConfigMismatchError
-    from uavjax.runner import (NonFiniteError, OutputError, check_chunking, check_output_dir,
+    from uavjax.runner import (NonFiniteError, OutputError, check_output_dir,
                                check_run_dir, run_training)
 
     try:
         config = build_config(options)
-        check_chunking(config)
         for name in ("seeds", "expert_episodes", "keep_checkpoints", "checkpoint_every"):
             if getattr(options, name) < 1:
                 raise UsageError(f"--{name.replace('_', '-')} = {getattr(options, name)} is invalid: "
@@ -211,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         elif options.expert is not None:
             print(f"note: --expert is ignored: {config.algorithm} does not clone an expert", file=sys.stderr)
     except (ConfigError, UsageError, ValueError, OSError) as e:  # OSError: OutputError, a full disk
-        print(f"error: {_one_line(e)}", file=sys.stderr)
+        print(f"error: {one_line(e)}", file=sys.stderr)
         return 2
 
     try:
@@ -219,10 +218,10 @@ def main(argv: list[str] | None = None) -> int:
                               progress=options.progress, keep_checkpoints=options.keep_checkpoints,
                               checkpoint_every=options.checkpoint_every, overwrite=options.overwrite)
     except ConfigMismatchError as e:
-        print(f"error: {_one_line(e)}", file=sys.stderr)
+        print(f"error: {one_line(e)}", file=sys.stderr)
         return 2
     except (NonFiniteError, CheckpointError, OutputError, OSError) as e:
-        print(f"error: {_one_line(e)}", file=sys.stderr)
+        print(f"error: {one_line(e)}", file=sys.stderr)
         return 1
     for seed, m in zip(result.seeds, result.metrics):
         mae = m["evaluation"]["position"]["mae"]["overall"]
@@ -230,10 +229,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"compile {result.compile_seconds:.1f} s, run {result.run_seconds:.1f} s, "
           f"checkpoints {result.checkpoint_seconds:.1f} s")
     return 0
-
-
-def _one_line(e: Exception) -> str:
-    return " ".join(str(e).split())
 
 
 if __name__ == "__main__":
