@@ -250,8 +250,10 @@ def _n_step(state: ReplayState, position: jax.Array, env: jax.Array, window: int
     stored = position[:, None] + offsets[None, :] <= state.size - 1
     same_episode = state.step[rows, env[:, None]] == s0[:, None] + offsets[None, :]
     done = state.done[rows, env[:, None]]
-    not_ended = jnp.cumsum(jnp.pad(done[:, :-1], ((0, 0), (1, 0))), axis=1) == 0
-    valid = jnp.cumprod((stored & same_episode & not_ended).astype(jnp.int32), axis=1)
+    # The cumprod keeps steps up to the first one that fails, so "no earlier step ended" is just
+    # "the previous step did not end".
+    previous_not_done = jnp.pad(done[:, :-1], ((0, 0), (1, 0))) == 0
+    valid = jnp.cumprod((stored & same_episode & previous_not_done).astype(jnp.int32), axis=1)
     horizon = jnp.sum(valid, axis=1)                                  # m >= 1 (step 0 is valid)
     discounts = jnp.power(jnp.asarray(gamma, jnp.float32), offsets.astype(jnp.float32))
     reward = jnp.sum(valid * discounts[None, :] * state.reward[rows, env[:, None]], axis=1)

@@ -49,7 +49,7 @@ import numpy as np
 from uavjax import evaluation, experts
 from uavjax.checkpoint import (Checkpointer, CheckpointError, ConfigMismatchError, config_mismatches,
                                describe_differences, expert_digest, host_copy, to_jsonable)
-from uavjax.config import ConfigError, TrainConfig
+from uavjax.config import TrainConfig
 from uavjax.experts import ExpertDataset
 from uavjax.policy import _write_atomic, load_policy, save_policy
 from uavjax.trainer import EvalLog, RoundLog, TrainState, make_train
@@ -100,12 +100,6 @@ class TrainingResult:
 
 
 # -- validation -----------------------------------------------------------------------------------
-def check_chunking(config: TrainConfig) -> None:
-    """Kept for callers: every valid config chunks evenly (``TrainConfig.rounds_per_chunk`` divides the
-    run's rounds), so there is nothing left to refuse."""
-    assert config.rounds == config.num_chunks * config.rounds_per_chunk
-
-
 def check_output_dir(path: str | Path) -> Path:
     """Create ``path`` (with its parents) and prove that a file can be written there, or raise
     :class:`OutputError` naming it: called before anything is compiled or trained."""
@@ -240,6 +234,16 @@ class _Programs:
     chunk: Any = None
     compile_seconds: float = 0.0
     evaluate_policy: Any = None
+    abstract_state: Any = None
+
+    def state_shape(self):
+        """The abstract (shape/dtype) train state of all seeds, as the vmapped init would build it
+        (traced once, then kept: the restore target and the compile both need it)."""
+        if self.abstract_state is None:
+            keys = jax.ShapeDtypeStruct((self.num_seeds, 2), jnp.uint32)
+            self.abstract_state = jax.eval_shape(jax.vmap(self.trainer.init, in_axes=(0, None)), keys,
+                                                 self.expert_shape)
+        return self.abstract_state
 
     def compile(self) -> float:
         """Compile ``init``, ``pretrain`` and ``run_chunk`` (vmapped over seeds, the state donated);
@@ -248,8 +252,7 @@ class _Programs:
             return 0.0
         trainer = self.trainer
         start = time.perf_counter()
-        keys = jax.ShapeDtypeStruct((self.num_seeds, 2), jnp.uint32)
-        state_shape = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, self.expert_shape)
+        state_shape = self.state_shape()
         chunk_index = jax.ShapeDtypeStruct((), jnp.int32)
         # The three compilations are independent and XLA compiles outside the GIL: on 2 cores, doing
         # them side by side saves about a third of the wall time. The seeds' initial states come from
@@ -473,7 +476,6 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
       CheckpointWriteError: a checkpoint write failed (disk full …); the previous one is intact.
       NonFiniteError: a NaN/inf appeared (the last good checkpoint is kept).
     """
-    check_chunking(config)
     if not isinstance(checkpoint_every, int) or isinstance(checkpoint_every, bool) or checkpoint_every < 1:
         raise ValueError(f"checkpoint_every = {checkpoint_every!r} is invalid: allowed an integer >= 1")
     seeds = normalise_seeds(seeds)
@@ -490,9 +492,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
         # Find the checkpoint to resume from first: a config mismatch fails before any compile.
         restored = None
         if resume and ckpt.steps:
-            target = jax.eval_shape(jax.vmap(programs.trainer.init, in_axes=(0, None)),
-                                    jax.ShapeDtypeStruct((S, 2), jnp.uint32), programs.expert_shape)
-            restored = _restore_latest(ckpt, target, config, seeds, expert_sha, progress)
+            restored = _restore_latest(ckpt, programs.state_shape(), config, seeds, expert_sha, progress)
 
         # A finished run (resumed at its end) only rewrites its outputs: nothing to compile for it.
         needs_programs = restored is None or restored.step < config.num_chunks
@@ -648,6 +648,6 @@ def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str 
         result.metrics.append(metrics)
 
 
-__all__ = ["NonFiniteError", "OutputError", "TrainingResult", "check_chunking", "check_output_dir",
+__all__ = ["NonFiniteError", "OutputError", "TrainingResult", "check_output_dir",
            "check_run_dir",
            "clear_cache", "normalise_seeds", "run_training", "seed_keys", "write_round_csv"]
