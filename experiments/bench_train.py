@@ -29,7 +29,6 @@ the observation-only PD controller (DAgger-style, execution noise 0.5).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import os
 import platform
@@ -53,13 +52,9 @@ def bench_config(algorithm: str, chunk_rounds: int = 1, **overrides: Any):
     schedule: dict[str, Any] = {}
     if "warmup_steps" not in overrides:
         schedule["warmup_steps"] = math.ceil(config.batch_size / config.num_envs)
-    if "actor_freeze_steps" not in overrides and _has_field(config, "actor_freeze_steps"):
+    if "actor_freeze_steps" not in overrides:
         schedule["actor_freeze_steps"] = 0
     return config.replace(**schedule) if schedule else config
-
-
-def _has_field(config, name: str) -> bool:
-    return name in {f.name for f in dataclasses.fields(config)}
 
 
 def chunk_counts(config, chunk: int) -> dict[str, int]:
@@ -68,7 +63,7 @@ def chunk_counts(config, chunk: int) -> dict[str, int]:
     ``effective_policy_delay``-th update once ``warmup_steps + actor_freeze_steps`` have passed)."""
     steps = config.rounds_per_chunk * config.env.episode_steps
     first = chunk * steps
-    freeze = getattr(config, "actor_freeze_steps", 0)
+    freeze = config.actor_freeze_steps
     ups, delay = config.updates_per_step, config.effective_policy_delay
     critic = actor = 0
     for g in range(first, first + steps):
@@ -90,32 +85,19 @@ def expert_for(config, num_episodes: int = 16, seed: int = 0):
 
     if not config.uses_bc:
         return experts.placeholder()
+    from uavjax.control import pd_controller
     from uavjax.envs.uav_env import UAVTrackingEnv
 
-    env = UAVTrackingEnv(config.env)
-    try:
-        from uavjax.control import pd_controller
-
-        init, apply = pd_controller(config.env, "observation")
-        return experts.collect(env, init, apply, jax.random.PRNGKey(seed), num_episodes,
-                               execution_noise_std=0.5, metadata={"source": "pd_observation"})
-    except ImportError:  # no controller: random data of the right shape
-        import jax.numpy as jnp
-
-        k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
-        n = config.env.episode_steps
-        return experts.ExpertDataset(
-            observations=jax.random.normal(k1, (num_episodes, n, 15), jnp.float32),
-            actions=jax.random.uniform(k2, (num_episodes, n, 6), jnp.float32, -5.0, 5.0),
-            metadata={"source": "random"})
+    init, apply = pd_controller(config.env, "observation")
+    return experts.collect(UAVTrackingEnv(config.env), init, apply, jax.random.PRNGKey(seed),
+                           num_episodes, execution_noise_std=0.5, metadata={"source": "pd_observation"})
 
 
 # -- the measurements -----------------------------------------------------------------------------
 def _keys(num_seeds: int):
-    import jax
-    import jax.numpy as jnp
+    from uavjax.runner import seed_keys
 
-    return jax.vmap(jax.random.PRNGKey)(jnp.arange(num_seeds))
+    return seed_keys(range(num_seeds))
 
 
 class InitialStates:
@@ -149,15 +131,11 @@ class InitialStates:
 class _ChunkProgram:
     """One config at one seed count: compiled chunk, its state and the chunk counter."""
 
-    def __init__(self, config, num_seeds: int, expert, trainer=None, init: InitialStates | None = None):
+    def __init__(self, config, num_seeds: int, trainer, init: InitialStates):
         import jax
         import jax.numpy as jnp
 
-        from uavjax.trainer import make_train
-
         self.config, self.num_seeds = config, num_seeds
-        trainer = make_train(config) if trainer is None else trainer
-        init = InitialStates(trainer, expert) if init is None else init
         self.state = jax.block_until_ready(init(num_seeds))
         self._int = lambda c: jnp.asarray(c, jnp.int32)  # noqa: E731
         t0 = time.perf_counter()
@@ -251,21 +229,17 @@ def bench_chunks(config, seeds: Sequence[int] = (1,), timed_chunks: int = 2, exp
 
     trainer = make_train(config)
     init = InitialStates(trainer, expert)
-    programs = [_ChunkProgram(config, s, expert, trainer, init) for s in seeds]
+    programs = [_ChunkProgram(config, s, trainer, init) for s in seeds]
     return run_group(programs, timed_chunks, warmup_chunks, collect_only)
 
 
 class _PretrainProgram:
     """Phase-1 BC of one config at one seed count: compiled ``pretrain`` and its state."""
 
-    def __init__(self, config, num_seeds: int, expert, trainer=None, init: InitialStates | None = None):
+    def __init__(self, config, num_seeds: int, trainer, init: InitialStates):
         import jax
 
-        from uavjax.trainer import make_train
-
         self.config, self.num_seeds = config, num_seeds
-        trainer = make_train(config) if trainer is None else trainer
-        init = InitialStates(trainer, expert) if init is None else init
         self.state = jax.block_until_ready(init(num_seeds))
         t0 = time.perf_counter()
         self.compiled = jax.jit(jax.vmap(trainer.pretrain), donate_argnums=0).lower(self.state).compile()
@@ -287,24 +261,6 @@ class _PretrainProgram:
                 "bc_steps": n, "times": list(self.times), "call_s": best, "call_s_median": median,
                 "bc_ups": n / best, "bc_ups_median": n / median,
                 "total_bc_ups": self.num_seeds * n / best, "final_loss": self.final_loss}
-
-
-def bench_pretrain(config, seeds: Sequence[int] = (1,), reps: int = 2, expert=None) -> list[dict]:
-    """Phase-1 BC: ``config.bc_steps`` actor updates per ``pretrain`` call, per seed count
-    (one untimed call, then ``reps`` timed calls of each seed count, interleaved)."""
-    if expert is None:
-        expert = expert_for(config)
-    from uavjax.trainer import make_train
-
-    trainer = make_train(config)
-    init = InitialStates(trainer, expert)
-    progs = [_PretrainProgram(config, s, expert, trainer, init) for s in seeds]
-    for p in progs:
-        p.step(timed=False)
-    for _ in range(reps):
-        for p in progs:
-            p.step(timed=True)
-    return [p.result() for p in progs]
 
 
 # -- reporting ------------------------------------------------------------------------------------
@@ -405,9 +361,9 @@ def main(argv: list[str] | None = None) -> None:
             trainer = make_train(cfg)
             init = InitialStates(trainer, expert)
             init_compile[name] = init.compile_s
-            groups[name] = [_ChunkProgram(cfg, s, expert, trainer, init) for s in seeds]
+            groups[name] = [_ChunkProgram(cfg, s, trainer, init) for s in seeds]
             if cfg.uses_bc:
-                pretrains += [_PretrainProgram(cfg, s, expert, trainer, init) for s in seeds]
+                pretrains += [_PretrainProgram(cfg, s, trainer, init) for s in seeds]
         print(f"<!-- compiled {algorithm} at {time.perf_counter() - start:.0f} s; "
               f"load `{load_line()}` -->", flush=True)
     programs = [p for g in groups.values() for p in g]
