@@ -35,6 +35,7 @@ import sys
 import time
 from pathlib import Path
 
+from experiments.evaluate import env_dict
 from uavjax.envs.uav_env import EnvConfig
 
 TRAIN_ENV = EnvConfig(trajectory="mixture", reference_distribution="train", initial_state="random_offset")
@@ -54,7 +55,7 @@ def collect_expert(out: Path, episodes: int, noise: float, seed: int, log=print)
     path = out / "expert" / "expert.npz"
     wanted = {"source": "pd_controller(mode='observation')", "reference_distribution": "train",
               "episodes": episodes, "execution_noise_std": noise, "seed": seed,
-              "env": json.loads(json.dumps(_env_dict(TRAIN_ENV)))}
+              "env": env_dict(TRAIN_ENV)}
     if path.exists():
         try:
             dataset = experts.load(path)
@@ -80,12 +81,6 @@ def collect_expert(out: Path, episodes: int, noise: float, seed: int, log=print)
     experts.save(dataset, path)
     log(f"[general] expert: {episodes} episodes in {time.perf_counter() - t:.1f} s -> {path}")
     return experts.load(path)
-
-
-def _env_dict(env: EnvConfig) -> dict:
-    d = dataclasses.asdict(env)
-    d["trajectory_params"] = dict(env.trajectory_params)
-    return d
 
 
 def _training_time(out: Path, result) -> dict:
