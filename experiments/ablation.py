@@ -173,8 +173,12 @@ def main(args: Args) -> None:
             for c in CONDITIONS}}
         # The same controller with the training dt's gains, as it was cloned (Experiment 4's reading:
         # the dt 0.1 controller run at dt 0.05).
+        # The controller reads only dt, the integrator and the reference of its config, so where a
+        # condition keeps the training dt it is the controller above: its figure is reused.
         results[expert_name]["expert_as_cloned"] = {
-            c: float(jax.jit(lambda c=c: policy_mae(*expert_policy(expert_name, EnvConfig()), c, ne))())
+            c: (results[expert_name]["expert"][c] if EnvConfig(**CONDITIONS[c]).dt == EnvConfig().dt
+                else float(jax.jit(lambda c=c: policy_mae(
+                    *expert_policy(expert_name, EnvConfig()), c, ne))()))
             for c in CONDITIONS}
         print(f"== expert {expert_name}: {results[expert_name]['expert']}, as cloned: "
               f"{results[expert_name]['expert_as_cloned']}", flush=True)
