@@ -158,10 +158,13 @@ def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequenc
     of another config or other seeds (what :func:`run_training` refuses without ``overwrite``); for a
     command line to call before it collects expert data or compiles. Creates nothing."""
     run_dir = Path(out_dir) / config.algorithm
-    if not (run_dir / "checkpoints").is_dir() and not any(run_dir.glob("seed_*")):
+    if (run_dir / "checkpoints").is_dir():
+        with Checkpointer(run_dir / "checkpoints") as ckpt:
+            mismatch = _find_mismatch(ckpt, run_dir, config, normalise_seeds(seeds), None)
+    elif any(run_dir.glob("seed_*")):  # outputs without checkpoints: no Checkpointer (it would create one)
+        mismatch = _foreign_outputs(run_dir, config)
+    else:
         return
-    with Checkpointer(run_dir / "checkpoints") as ckpt:
-        mismatch = _find_mismatch(ckpt, run_dir, config, normalise_seeds(seeds), None)
     if mismatch is not None:
         raise _refusal(run_dir, mismatch)
 
