@@ -266,12 +266,11 @@ def make_plan(options: Options, argv: list[str] | None = None) -> Plan:
     if options.env.trajectory_params is not None:
         env_fields["trajectory_params"] = parse_trajectory_params(options.env.trajectory_params)
     train_env = EnvConfig(**env_fields)
-    shared = dict(preset.train)
-    shared.update({k: v for k, v in dataclasses.asdict(options.train).items() if v is not None})
+    # Flags override the preset's shared and per-algorithm fields.
+    flags = {k: v for k, v in dataclasses.asdict(options.train).items() if v is not None}
     configs = {}
     for alg in trained_order:
-        fields = {**shared, **preset.per_algorithm.get(alg, {})}
-        fields.update({k: v for k, v in dataclasses.asdict(options.train).items() if v is not None})
+        fields = {**preset.train, **preset.per_algorithm.get(alg, {}), **flags}
         num_envs = fields.get("num_envs", TrainConfig.num_envs)
         episodes = options.episodes if options.episodes is not None else preset.episodes[alg]
         if episodes < 1:
@@ -735,11 +734,12 @@ def _check_config(plan: Plan, resume: bool) -> None:
     path = plan.out / "config.json"
     current = _jsonable(plan.config_dict())
     old = _read_json(path)
-    if resume and old is not None and not _same(old, current, _normal_config):
+    same = old is not None and _same(old, current, _normal_config)
+    if resume and old is not None and not same:
         keys = sorted(k for k in set(old) | set(current) if old.get(k) != current.get(k))
         raise UsageError(f"{path} holds another configuration (differs in {keys}): use another --out, "
                          "or --no-resume to redo everything in this directory")
-    if old is None or not _same(old, current, _normal_config):
+    if not same:
         _write_json(path, current)
 
 
