@@ -17,8 +17,9 @@ At the end it writes, for each seed ``i``, ``out_dir/<algorithm>/seed_<i>/`` wit
 
 * ``policy/``: the actor (:func:`uavjax.policy.save_policy`, loadable by :func:`uavjax.load_policy`);
 * ``train_log.csv``: one row per round (episodes so far, training return mean/std over the round's
-  episodes, critic loss, actor loss, mean Q, the non-finite flag) with the deterministic evaluation of
-  the chunk's end on the chunk's last round;
+  episodes, critic loss, actor loss, mean Q, the non-finite flag, the critic and actor updates and the
+  random warm-up steps the round ran, :class:`~uavjax.trainer.RoundLog`) with the deterministic
+  evaluation of the chunk's end on the chunk's last round;
 * ``bc_loss.csv`` (behaviour-cloning agents): the pre-training loss per step;
 * ``metrics.json``: SPEC §4 metrics of the *loaded* policy (its functional form scanned by
   :mod:`uavjax.evaluation`) on the training task, deterministic, from rest, without action noise,
@@ -55,6 +56,7 @@ from uavjax.policy import _write_atomic, load_policy, save_policy
 from uavjax.trainer import EvalLog, RoundLog, TrainState, make_train
 
 ROUND_FIELDS = RoundLog._fields
+_COUNTERS = ("critic_updates", "actor_updates", "random_steps")  # RoundLog's int32 fields
 EVAL_FIELDS = EvalLog._fields
 
 
@@ -394,6 +396,16 @@ def _empty_logs(num_seeds: int) -> dict:
             "eval": {f: [[] for _ in range(num_seeds)] for f in EVAL_FIELDS}}
 
 
+def _complete_logs(logs: dict) -> dict:
+    """Restored ``logs`` with every RoundLog field: a checkpoint written before a field existed
+    lacks it, and its rounds get ``None`` (an empty cell in ``train_log.csv``)."""
+    rounds = logs["rounds"]
+    for f in ROUND_FIELDS:
+        if f not in rounds:
+            rounds[f] = [[None] * len(row) for row in rounds["return_mean"]]
+    return logs
+
+
 def _append(logs: dict, round_logs: RoundLog, eval_log: EvalLog) -> None:
     for f in ROUND_FIELDS:
         values = np.asarray(getattr(round_logs, f))
@@ -424,6 +436,10 @@ def _fmt(v: float) -> str:
     return "" if v is None else repr(float(v))
 
 
+def _fmt_int(v: float) -> str:
+    return "" if v is None else str(int(v))
+
+
 def write_round_csv(path: Path, config: TrainConfig, logs: dict, seed_index: int) -> None:
     """The per-round log of one seed (see the module docstring)."""
     rounds = logs["rounds"]
@@ -431,13 +447,14 @@ def write_round_csv(path: Path, config: TrainConfig, logs: dict, seed_index: int
     with _atomic_text(path) as f:
         w = csv.writer(f)
         w.writerow(["round", "episodes", "return_mean", "return_std", "critic_loss", "actor_loss",
-                    "q_mean", "nonfinite", "eval_position_mae", "eval_position_rmse",
+                    "q_mean", "nonfinite", *_COUNTERS, "eval_position_mae", "eval_position_rmse",
                     "eval_velocity_mae", "eval_return"])
         for r in range(n):
             row = [r, (r + 1) * config.num_envs]
             row += [_fmt(rounds[k][seed_index][r]) for k in
                     ("return_mean", "return_std", "critic_loss", "actor_loss", "q_mean")]
             row.append(int(rounds["nonfinite"][seed_index][r]))
+            row += [_fmt_int(rounds[k][seed_index][r]) for k in _COUNTERS]
             if (r + 1) % config.rounds_per_chunk == 0:
                 c = r // config.rounds_per_chunk
                 row += [_fmt(logs["eval"][k][seed_index][c]) for k in EVAL_FIELDS]
@@ -505,7 +522,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
 
         if restored is not None:
             state = jax.device_put(restored.state)
-            logs, start_chunk, resumed_from = restored.logs, restored.step, restored.step
+            logs, start_chunk, resumed_from = _complete_logs(restored.logs), restored.step, restored.step
             del restored
         else:
             t = time.perf_counter()

@@ -45,7 +45,13 @@ class TrainState:
 
 
 class RoundLog(NamedTuple):
-    """Per round (``num_envs`` episodes): training returns and update statistics."""
+    """Per round (``num_envs`` episodes): training returns and update statistics.
+
+    The counters record what the compiled program executed (each set inside the branch that ran,
+    not derived from the config): ``critic_updates`` and ``actor_updates`` (per seed, each also moving
+    the soft targets), ``random_steps`` (lockstep steps whose actions were uniform random warm-up
+    actions; the others acted with the policy plus exploration noise).
+    """
 
     return_mean: jax.Array
     return_std: jax.Array
@@ -53,6 +59,9 @@ class RoundLog(NamedTuple):
     actor_loss: jax.Array
     q_mean: jax.Array
     nonfinite: jax.Array  # 1.0 if any action, loss or parameter was non-finite in the round
+    critic_updates: jax.Array  # int32
+    actor_updates: jax.Array   # int32
+    random_steps: jax.Array    # int32
 
 
 class EvalLog(NamedTuple):
@@ -149,8 +158,9 @@ def make_train(config: TrainConfig) -> Trainer:
                 demos = sample_demonstrations(state.expert, demo_key, config.batch_size, k)
             else:
                 demos = None
-            return agent.update(agent_state, batch, demos, state.hp, target_key,
-                                first_update + j, actor_on)
+            agent_state, stats = agent.update(agent_state, batch, demos, state.hp, target_key,
+                                              first_update + j, actor_on)
+            return agent_state, (*stats, jnp.int32(1))  # + the critic update that ran
 
         js = jnp.arange(config.updates_per_step)
         return jax.lax.scan(one, agent_state, (js, jax.random.split(key, config.updates_per_step)))
@@ -166,40 +176,47 @@ def make_train(config: TrainConfig) -> Trainer:
             act_key, update_key = jax.random.split(key)
             global_step = round_index * steps + t
             action = agent.explore(state.agent.actor, window, act_key, state.hp.exploration_noise)
+            random_step = jnp.int32(0)
             if config.random_warmup:
                 uniform = jax.random.uniform(act_key, action.shape, minval=-ACTION_BOUND,
                                              maxval=ACTION_BOUND)
-                action = jnp.where(global_step < config.warmup_steps, uniform, action)
+                random_step = (global_step < config.warmup_steps).astype(jnp.int32)
+                action = jnp.where(random_step > 0, uniform, action)
             next_state = jax.vmap(env.step)(env_state, action)
             buffer = replay.add(state.replay, obs=env_state.obs, action=action,
                                 reward=next_state.reward, next_obs=next_state.obs,
                                 done=next_state.done, step=env_state.info["step"])
             state = state.replace(replay=buffer)
             first_update = (global_step - config.warmup_steps) * config.updates_per_step
-            nan3 = (jnp.full((config.updates_per_step,), jnp.nan),) * 3
+            skipped = ((jnp.full((config.updates_per_step,), jnp.nan),) * 3
+                       + (jnp.zeros((config.updates_per_step,), jnp.int32),) * 2)
 
-            agent_state, (critic_loss, actor_loss, q_mean) = jax.lax.cond(
-                global_step >= config.warmup_steps,
-                lambda s: updates(s, state, update_key, first_update,
-                                  global_step >= config.warmup_steps + config.actor_freeze_steps),
-                lambda s: (s, nan3), state.agent)
+            agent_state, (critic_loss, actor_loss, q_mean, actor_updated, critic_updated) = (
+                jax.lax.cond(
+                    global_step >= config.warmup_steps,
+                    lambda s: updates(s, state, update_key, first_update,
+                                      global_step >= config.warmup_steps + config.actor_freeze_steps),
+                    lambda s: (s, skipped), state.agent))
             state = state.replace(agent=agent_state)
             window = jnp.concatenate([window[:, 1:], next_state.obs[:, None]], axis=1)
             bad = jnp.any(next_state.info["nonfinite_action"] > 0) | ~jnp.all(jnp.isfinite(action))
-            stats = (critic_loss, actor_loss, q_mean, bad)
+            stats = (critic_loss, actor_loss, q_mean, bad, jnp.sum(critic_updated),
+                     jnp.sum(actor_updated), random_step)
             return (state, next_state, window, ret + next_state.reward), stats
 
         xs = (jnp.arange(steps), jax.random.split(loop_key, steps))
         init_carry = (state.replace(key=key), env_state, window, jnp.zeros(n_envs))
-        (state, _, _, returns), (critic_loss, actor_loss, q_mean, bad) = jax.lax.scan(
-            env_step, init_carry, xs)
+        (state, _, _, returns), (critic_loss, actor_loss, q_mean, bad, critic_updates,
+                                 actor_updates, random_steps) = jax.lax.scan(env_step, init_carry, xs)
         nanmean = lambda x: jnp.nanmean(x) if x.size else jnp.float32(jnp.nan)  # noqa: E731
         finite = _finite(state.agent.actor) & _finite(state.agent.critic)
         finite &= ~jnp.any(jnp.isinf(critic_loss)) & ~jnp.any(jnp.isinf(actor_loss))
         log = RoundLog(return_mean=jnp.mean(returns), return_std=jnp.std(returns),
                        critic_loss=nanmean(critic_loss), actor_loss=nanmean(actor_loss),
                        q_mean=nanmean(q_mean),
-                       nonfinite=(jnp.any(bad) | ~finite).astype(jnp.float32))
+                       nonfinite=(jnp.any(bad) | ~finite).astype(jnp.float32),
+                       critic_updates=jnp.sum(critic_updates), actor_updates=jnp.sum(actor_updates),
+                       random_steps=jnp.sum(random_steps))
         return state, log
 
     def run_chunk(state: TrainState, chunk) -> tuple[TrainState, tuple[RoundLog, EvalLog]]:

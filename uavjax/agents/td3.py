@@ -196,14 +196,15 @@ class Agent:
 
         ``update_index`` and ``actor_on`` should be the same for every vmapped seed (schedule values),
         so that the branch stays a real conditional under ``vmap``. Returns the new state and
-        ``(critic_loss, actor_loss or NaN when the actor did not move, mean Q)``.
+        ``(critic_loss, actor_loss or NaN when the actor did not move, mean Q, actor_updated)``, the
+        last an int32 1 or 0 set inside the branch that ran (the trainer counts it).
         """
         state, stats = self.update_critic(state, batch, hp, key)
         do_actor = ((update_index + 1) % self.policy_delay == 0) & actor_on
-        state, actor_loss = jax.lax.cond(
-            do_actor, lambda s: self.update_actor(s, batch, demos, hp),
-            lambda s: (s, jnp.float32(jnp.nan)), state)
-        return state, (stats["critic_loss"], actor_loss, stats["q_mean"])
+        state, actor_loss, actor_updated = jax.lax.cond(
+            do_actor, lambda s: (*self.update_actor(s, batch, demos, hp), jnp.int32(1)),
+            lambda s: (s, jnp.float32(jnp.nan), jnp.int32(0)), state)
+        return state, (stats["critic_loss"], actor_loss, stats["q_mean"], actor_updated)
 
     def update_bc(self, state: AgentState, demos: Demonstrations, hp: Hyperparams):
         """One Phase-1 step: ``θ ← θ - α_BC ∇ mean ||π(window) - a*||²``; targets follow the actor."""
