@@ -4,84 +4,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from numpy_twins import (as_np, np_actor, np_critic, np_critic_inputs, np_critic_on, np_features,
+                         np_policy)
 from uavjax.agents.td3 import Demonstrations, Transitions, bc_loss, make_agent
 from uavjax.config import TrainConfig
-
-SCALE = np.array([1.0] * 9 + [5.0] * 3 + [3.0] * 3 + [1.0] * 3)
-
-
-def np_features(window, dt=0.1):
-    """Plain-numpy twin of uavjax.networks.frame_features: (..., k, 15) -> (..., k, 18)."""
-    p, rest, target = window[..., 0:3], window[..., 3:12], window[..., 12:15]
-    prev = np.concatenate([target[..., :1, :], target[..., :-1, :]], axis=-2)
-    return np.concatenate([p - target, rest, target, (target - prev) / dt], -1) / SCALE
-
-
-def np_mlp(params, x):
-    names = sorted((k for k in params if k.startswith("Dense_")), key=lambda n: int(n.split("_")[1]))
-    for i, name in enumerate(names):
-        x = x @ np.asarray(params[name]["kernel"], np.float64) + np.asarray(params[name]["bias"], np.float64)
-        if i < len(names) - 1:
-            x = np.maximum(x, 0.0)
-    return x
-
-
-def np_actor(actor_params, window):
-    x = np_features(window)[..., -1, :]
-    return 5.0 * np.tanh(np_mlp(actor_params["params"]["MLP_0"], x))
-
-
-def np_critic(critic_params, i, window, action):
-    one = jax.tree.map(lambda a: np.asarray(a)[i], critic_params)
-    x = np_features(window)
-    x = np.concatenate([x.reshape(x.shape[:-2] + (-1,)), action / 5.0], -1)
-    return np_mlp(one["params"]["MLP_0"], x)[..., 0]
-
-
-def np_sigmoid(x):
-    return 1.0 / (1.0 + np.exp(-x))
-
-
-def np_encode(actor_params, window, dt=0.1):
-    """Plain-numpy LSTM over the window's frames (flax OptimizedLSTMCell: gates i, f, g, o, each
-    ``x @ W_i· + h @ W_h· + b_h·``; c' = f c + i g, h' = o tanh c'; zero initial carry); the last h."""
-    cell = jax.tree.map(lambda a: np.asarray(a, np.float64), actor_params["params"]["rnn"]["cell"])
-    x = np_features(window, dt)
-    h = np.zeros(x.shape[:-2] + (cell["hi"]["kernel"].shape[0],))
-    c = np.zeros_like(h)
-    for t in range(x.shape[-2]):
-        z = {g: x[..., t, :] @ cell["i" + g]["kernel"] + h @ cell["h" + g]["kernel"] + cell["h" + g]["bias"]
-             for g in "ifgo"}
-        c = np_sigmoid(z["f"]) * c + np_sigmoid(z["i"]) * np.tanh(z["g"])
-        h = np_sigmoid(z["o"]) * np.tanh(c)
-    return h
-
-
-def np_lstm_actor(actor_params, window):
-    x = np.concatenate([np_encode(actor_params, window), np_features(window)[..., -1, :]], -1)
-    return 5.0 * np.tanh(np_mlp(actor_params["params"]["head"], x))
-
-
-def np_policy(agent, actor_params, window):
-    return (np_lstm_actor if "rnn" in actor_params["params"] else np_actor)(actor_params, window)
-
-
-def np_critic_on(critic_params, i, inputs, action):
-    """Critic ``i`` on given (already encoded) inputs."""
-    one = jax.tree.map(lambda a: np.asarray(a, np.float64)[i], critic_params)
-    return np_mlp(one["params"]["MLP_0"], np.concatenate([inputs, action / 5.0], -1))[..., 0]
-
-
-def np_critic_inputs(agent, actor_params, window):
-    """The critic's input: the actor's LSTM state (``actor_features``) or all frames' features."""
-    if agent.critic_input == "actor_features":
-        return np_encode(actor_params, window)
-    x = np_features(window)
-    return x.reshape(x.shape[:-2] + (-1,))
-
-
-def as_np(tree):
-    return jax.tree.map(lambda a: np.asarray(a, np.float64), tree)
 
 
 def perturbed(state):
@@ -285,13 +211,13 @@ def test_actor_loss_matches_numpy(algorithm, regularisation, critic_input):
     loss = jax.jit(agent.actor_loss)(state.actor, state.critic, batch, demos, config.hyperparams())
 
     actor, nb = as_np(state.actor), as_np(batch)
-    a = np_policy(agent, actor, nb.obs_window)
+    a = np_policy(actor, nb.obs_window)
     q1 = np_critic_on(state.critic, 0, np_critic_inputs(agent, actor, nb.obs_window), a)
     if regularisation == "none":
         expected = -q1.mean()
     else:
         nd = as_np(demos)
-        bc = np.mean(np.sum((np_policy(agent, actor, nd.obs_window) - nd.action) ** 2, -1))
+        bc = np.mean(np.sum((np_policy(actor, nd.obs_window) - nd.action) ** 2, -1))
         expected = (0.3 * bc - 0.7 * q1.mean() if regularisation == "paper"
                     else bc - 2.0 * q1.mean() / (np.abs(q1).mean() + 1e-6))
     np.testing.assert_allclose(float(loss), expected, rtol=1e-5, atol=1e-6)
@@ -376,7 +302,7 @@ def test_td_target_with_windows_and_target_noise(algorithm, critic_input):
 
     nb = as_np(batch)
     noise = np.clip(0.3 * np.asarray(jax.random.normal(key, (6, 6)), np.float64), -0.4, 0.4)
-    clean = np_policy(agent, as_np(state.actor_target), nb.next_obs_window)
+    clean = np_policy(as_np(state.actor_target), nb.next_obs_window)
     inputs = np_critic_inputs(agent, as_np(state.actor), nb.next_obs_window)
 
     def target(a):
@@ -410,7 +336,7 @@ def test_bc_loss_matches_numpy(algorithm):
     config, agent, state = variant(algorithm)
     demos = random_demos(jax.random.PRNGKey(28), b=9, k=config.window)
     nd = as_np(demos)
-    expected = np.mean(np.sum((np_policy(agent, as_np(state.actor), nd.obs_window) - nd.action) ** 2, -1))
+    expected = np.mean(np.sum((np_policy(as_np(state.actor), nd.obs_window) - nd.action) ** 2, -1))
     loss = jax.jit(lambda p, d: bc_loss(agent, p, d))(state.actor, demos)
     np.testing.assert_allclose(float(loss), expected, rtol=1e-5)
 
@@ -422,6 +348,6 @@ def test_explore_is_the_clipped_noisy_policy():
     key = jax.random.PRNGKey(30)
     action = np.asarray(jax.jit(agent.explore)(state.actor, window, key, jnp.float32(3.0)))
     eps = np.asarray(jax.random.normal(key, (50, 6)), np.float64)
-    raw = np_policy(agent, as_np(state.actor), np.asarray(window, np.float64)) + 3.0 * eps
+    raw = np_policy(as_np(state.actor), np.asarray(window, np.float64)) + 3.0 * eps
     np.testing.assert_allclose(action, np.clip(raw, -5, 5), rtol=1e-5, atol=1e-5)
     assert 0.05 < np.mean(np.abs(raw) > 5) < 0.5
