@@ -17,7 +17,7 @@ The chunk's ``lower`` + ``compile`` is timed apart from its runs. ``main`` compi
 ``pretrain``), one at a time, then warms each up with one *collection-only* call, then times all of
 them round-robin (``--chunks`` passes), so that every ratio compares chunks run under the same drifting
 load. A collection-only call is the same compiled chunk called with chunk index -1: all its global steps
-precede the warm-up's end, so every update branch is skipped (checked: its critic losses are all NaN)
+precede the warm-up's end, so every update branch is skipped (checked: its RoundLog counts no update)
 and only acting, env steps, replay writes and the evaluation run. It fills the buffer before the first
 timed chunk (index 1), and after each timed chunk it is timed again for the breakdown. Each cell reports
 the best timed chunk (the machine is shared: the best one is the least disturbed) and, in brackets, the
@@ -75,6 +75,13 @@ def chunk_counts(config, chunk: int) -> dict[str, int]:
             actor += sum((u0 + j + 1) % delay == 0 for j in range(ups))
     return {"lockstep_steps": steps, "env_steps": steps * config.num_envs,
             "critic_updates": critic, "actor_updates": actor}
+
+
+def executed_counts(round_logs) -> dict[str, list[int]]:
+    """Per seed, the critic and actor updates a chunk ran, as its ``RoundLog`` counted them
+    (``[seeds, rounds]`` fields summed over the rounds)."""
+    return {name: np.asarray(getattr(round_logs, name)).sum(axis=-1).astype(int).tolist()
+            for name in ("critic_updates", "actor_updates")}
 
 
 def expert_for(config, num_episodes: int = 16, seed: int = 0):
@@ -146,6 +153,7 @@ class _ChunkProgram:
         self.times: list[float] = []
         self.timed_chunks: list[int] = []
         self.collect_times: list[float] = []
+        self.executed: list[dict[str, list[int]]] = []
 
     def step(self, timed: bool, collect_only: bool = False) -> None:
         """Run the next chunk (timed or not); ``collect_only``: chunk index -1 instead, whose global
@@ -159,7 +167,7 @@ class _ChunkProgram:
         jax.block_until_ready((self.state, logs))
         elapsed = time.perf_counter() - t0
         if collect_only:
-            if not np.all(np.isnan(np.asarray(logs[0].critic_loss))):
+            if np.any(np.asarray(logs[0].critic_updates)) or np.any(np.asarray(logs[0].actor_updates)):
                 raise RuntimeError("chunk -1 ran updates: the trainer's schedule changed")
             if timed:
                 self.collect_times.append(elapsed)
@@ -168,6 +176,7 @@ class _ChunkProgram:
         if timed:
             self.times.append(elapsed)
             self.timed_chunks.append(chunk)
+            self.executed.append(executed_counts(logs[0]))
         self.next_chunk += 1
 
     def result(self) -> dict:
@@ -175,13 +184,18 @@ class _ChunkProgram:
         c = counts[0]
         if any(x != c for x in counts):
             raise RuntimeError(f"timed chunks differ in their schedule: {counts}")
+        for chunk, count, executed in zip(self.timed_chunks, counts, self.executed):
+            expected = {k: [count[k]] * self.num_seeds for k in executed}
+            if executed != expected:
+                raise RuntimeError(f"chunk {chunk} ran {executed} updates per seed (RoundLog), the "
+                                   f"benchmark's rates assume {expected}")
         best, median = min(self.times), statistics.median(self.times)
         s = self.num_seeds
         nonfinite = float(np.max(np.asarray(self.last_logs[0].nonfinite)))
         return {
             "algorithm": self.config.algorithm, "critic_input": self.config.critic_input,
             "seeds": s, "compile_s": self.compile_s, "times": list(self.times),
-            "chunk_s": best, "chunk_s_median": median, **c,
+            "chunk_s": best, "chunk_s_median": median, **c, "executed": self.executed[-1],
             # per seed / all seeds together, from the best and the median chunk
             "critic_ups": c["critic_updates"] / best, "critic_ups_median": c["critic_updates"] / median,
             "actor_ups": c["actor_updates"] / best,

@@ -11,9 +11,13 @@ def test_bench_chunks_tiny_td3_rates_positive_and_finite():
     config = bench_config("td3", chunk_rounds=1, num_envs=4, env=EnvConfig(episode_steps=10),
                           batch_size=16)
     assert config.warmup_steps == 4 and getattr(config, "actor_freeze_steps", 0) == 0
-    counts = chunk_counts(config, 1)
-    assert counts == {"lockstep_steps": 10, "env_steps": 40, "critic_updates": 10, "actor_updates": 5}
+    # By hand: chunk 1 is lockstep steps g = 10 … 19, all past the 4-step warm-up: one critic update
+    # each, numbered u = g - 4 = 6 … 15; the actor after u = 7, 9, 11, 13, 15 ((u + 1) % 2 == 0).
+    hand = {"lockstep_steps": 10, "env_steps": 40, "critic_updates": 10, "actor_updates": 5}
+    assert chunk_counts(config, 1) == hand
     (result,) = bench_chunks(config, seeds=(1,), timed_chunks=1, collect_only=True)
+    # What the compiled chunk ran (its RoundLog counters), not the benchmark's own arithmetic.
+    assert result["executed"] == {"critic_updates": [10], "actor_updates": [5]}
     assert result["seeds"] == 1 and result["critic_updates"] == 10
     for name in ("compile_s", "chunk_s", "collect_s", "critic_ups", "actor_ups", "env_sps",
                  "total_critic_ups", "total_env_sps"):
