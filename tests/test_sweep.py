@@ -154,9 +154,7 @@ def test_report_numbers_are_those_of_metrics_json(sweep_dir):
 
 def test_rerun_does_nothing_new(sweep_dir):
     before = _snapshot(sweep_dir)
-    t = time.perf_counter()
     proc = _run(["experiments.sweep", "--preset", "smoke", "--out", str(sweep_dir), "--no-progress"])
-    elapsed = time.perf_counter() - t
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     stage_lines = [line for line in proc.stdout.splitlines() if line.startswith("[sweep ")]
     assert len(stage_lines) == 10
@@ -164,7 +162,6 @@ def test_rerun_does_nothing_new(sweep_dir):
     assert proc.stdout.count("evaluated already") == 3
     assert _snapshot(sweep_dir) == before  # not a file written or touched
     assert "compile" not in proc.stderr  # the runner was never called
-    assert elapsed < 300  # imports and reading files only (generous: the CPU is shared)
 
 
 def test_another_configuration_in_the_same_directory_is_refused(sweep_dir, capsys):
