@@ -80,6 +80,11 @@ def test_outputs(full):
         assert [int(r["episodes"]) for r in rows] == [4, 8, 12, 16]
         assert [r["eval_position_mae"] != "" for r in rows] == [False, True, False, True]
         assert float(rows[-1]["return_mean"]) == result.logs["rounds"]["return_mean"][i][-1]
+        # By hand: rounds of g = 0-9, 10-19, …; updates from g = 4, numbered u = g - 4, the actor
+        # after every odd u (policy delay 2, no freeze); no random warm-up.
+        assert [int(r["critic_updates"]) for r in rows] == [6, 10, 10, 10]
+        assert [int(r["actor_updates"]) for r in rows] == [3, 5, 5, 5]
+        assert [int(r["random_steps"]) for r in rows] == [0, 0, 0, 0]
         assert len(list(csv.DictReader(open(seed_dir / "bc_loss.csv")))) == CONFIG.bc_steps
         metrics = json.loads((seed_dir / "metrics.json").read_text())
         evaluation = metrics["evaluation"]
@@ -299,3 +304,26 @@ def test_cli_help():
     assert "usage: python -m experiments.train" in proc.stdout
     for flag in ("--out", "--seeds", "--expert", "--episodes", "--num-envs", "--env.dt", "--algorithm"):
         assert flag in proc.stdout
+
+
+def test_logs_of_a_checkpoint_older_than_a_round_field_get_empty_cells(tmp_path):
+    """A run resumed from a checkpoint written before RoundLog had its counters: the old rounds'
+    cells are empty, the later ones filled."""
+    from uavjax.runner import ROUND_FIELDS, _complete_logs, write_round_csv
+
+    config = CONFIG.replace(episodes=8, chunk_rounds=1)  # 2 rounds, 1 per chunk
+    old = {f: [[-1.0]] for f in ("return_mean", "return_std", "critic_loss", "actor_loss", "q_mean",
+                                 "nonfinite")}
+    old["nonfinite"] = [[0.0]]
+    logs = _complete_logs({"bc_loss": [[]], "rounds": old,
+                           "eval": {f: [[0.5]] for f in ("position_mae", "position_rmse",
+                                                          "velocity_mae", "return_")}})
+    assert set(logs["rounds"]) == set(ROUND_FIELDS)
+    for f in ROUND_FIELDS:
+        logs["rounds"][f][0].append(7.0 if f in ("critic_updates", "actor_updates") else 0.0)
+    for f in logs["eval"]:
+        logs["eval"][f][0].append(0.25)
+    write_round_csv(tmp_path / "log.csv", config, logs, 0)
+    rows = list(csv.DictReader(open(tmp_path / "log.csv")))
+    assert [r["critic_updates"] for r in rows] == ["", "7"]
+    assert [r["random_steps"] for r in rows] == ["", "0"]
