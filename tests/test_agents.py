@@ -223,10 +223,9 @@ def test_actor_loss_matches_numpy(algorithm, regularisation, critic_input):
     np.testing.assert_allclose(float(loss), expected, rtol=1e-5, atol=1e-6)
 
 
-def linear_critics(agent, state, weights):
+def linear_critics(state, weights):
     """Critic parameters with ``Q_i(x, a) = w_i·a/5 + 10`` (one live ReLU unit whose pre-activation
     stays in [4, 16] for |a_j| <= 5 and |w_i| <= 1): a toy critic whose action-gradient is known."""
-    (leaf, *_), _ = jax.tree.flatten(state.critic)
     k0 = np.zeros_like(np.asarray(state.critic["params"]["MLP_0"]["Dense_0"]["kernel"]))
     n_in = k0.shape[1] - 6
     for i, w in enumerate(weights):
@@ -253,7 +252,7 @@ def test_actor_gradient_on_a_linear_critic(regularisation):
                                    bc_weight=0.3, td3bc_alpha=2.0)
     w = np.array([1.0, -0.5, 0.25, 0.0, 0.75, -1.0], np.float32)
     # Critic 2 points the other way: a loss that used it (or the min) gets the sign wrong.
-    critic = linear_critics(agent, state, [w, -w])
+    critic = linear_critics(state, [w, -w])
     batch = random_batch(jax.random.PRNGKey(23), b=6)
     demos = random_demos(jax.random.PRNGKey(24), b=7) if regularisation != "none" else None
     hp = config.hyperparams()
