@@ -32,6 +32,7 @@ import tyro
 from uavjax import control, evaluation, experts, limit
 from uavjax.config import TrainConfig
 from uavjax.envs import EnvConfig, UAVTrackingEnv
+from uavjax.io import atomic_write, write_json
 from uavjax.trainer import make_train, window_policy
 
 CONDITIONS = {
@@ -201,9 +202,9 @@ def main(args: Args) -> None:
     results["limit_clean"] = float(lim.metrics["position"]["mae"]["overall"])
     results["args"] = args_dict(args)
     results["train_config"] = json.loads(json.dumps(train_config(args).to_dict(), default=str))
-    (args.out / "ablation.json").write_text(json.dumps(results, indent=1))
+    write_json(args.out / "ablation.json", results)
     table = markdown(results, args)
-    (args.out / "ablation.md").write_text(table + "\n")
+    atomic_write(args.out / "ablation.md", table + "\n")
     print(table)
 
 

@@ -30,7 +30,6 @@ if __name__ == "__main__" and "xla_backend_optimization_level" not in os.environ
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
 
 import dataclasses
-import hashlib
 import json
 import math
 import re
@@ -44,6 +43,7 @@ import numpy as np
 import tyro
 
 from uavjax.envs.uav_env import INITIAL_STATES, EnvConfig
+from uavjax.io import atomic_write, file_digest, json_digest, write_json
 from experiments.cli import one_line, parse_trajectory_params
 
 ALGORITHM_ORDER: tuple[str, ...] = ("td3_lstm_bc", "td3_bc", "td3_lstm", "td3", "ddpg")
@@ -226,14 +226,10 @@ def training_env(run_dir: Path, policies: dict[str, list[Path]]) -> EnvConfig:
     return EnvConfig()
 
 
-def _file_digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def evaluation_inputs(condition: Condition, policies: dict[str, list[Path]]) -> dict:
     """What an evaluation depends on: the condition and the exact policy files."""
     return {"format": FORMAT_VERSION, "condition": condition.to_dict(),
-            "policies": {alg: [[str(p.parent.name), _file_digest(p / "policy.json")] for p in dirs]
+            "policies": {alg: [[str(p.parent.name), file_digest(p / "policy.json")] for p in dirs]
                          for alg, dirs in policies.items()}}
 
 
@@ -246,10 +242,6 @@ def same_inputs(old: dict | None, current: dict) -> bool:
     except (KeyError, TypeError, ValueError):
         return False
     return json.loads(json.dumps(old)) == json.loads(json.dumps(current))
-
-
-def _digest(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
 
 
 # -- statistics -----------------------------------------------------------------------------------
@@ -379,7 +371,7 @@ def evaluate_condition(run_dir: Path, condition: Condition, algorithms: Sequence
     policies = discover_policies(run_dir, algorithms)
     out = run_dir / "eval" / condition.name
     inputs = evaluation_inputs(condition, policies)
-    digest = _digest(inputs)
+    digest = json_digest(inputs)
     metrics_path, episodes_path = out / "metrics.json", out / "episodes.npz"
     if not force and metrics_path.exists() and episodes_path.exists():
         try:
@@ -420,8 +412,8 @@ def evaluate_condition(run_dir: Path, condition: Condition, algorithms: Sequence
               "condition": condition.to_dict(), "rows": rows,
               "seconds": time.perf_counter() - t0}
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_write(episodes_path, lambda f: np.savez(f, **episodes))
-    _atomic_write(metrics_path, lambda f: f.write(json.dumps(result, indent=1).encode()))
+    atomic_write(episodes_path, lambda f: np.savez(f, **episodes))
+    write_json(metrics_path, result)
     return result, out
 
 
@@ -434,13 +426,6 @@ def load_episodes(out: Path) -> dict[str, dict[str, np.ndarray]]:
         row, _, field = k.partition("__")
         rows.setdefault(row, {})[field] = v
     return rows
-
-
-def _atomic_write(path: Path, write: Callable) -> None:
-    tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        write(f)
-    tmp.replace(path)
 
 
 # -- CLI ------------------------------------------------------------------------------------------
@@ -552,7 +537,7 @@ def main(argv: list[str] | None = None) -> int:
                                          log=lambda s: print(s, file=sys.stderr))
         paper = report.load_paper_tables()
         text = report.condition_tables(result, paper)
-        (out / "tables.md").write_text(text)
+        atomic_write(out / "tables.md", text)
         if options.figures:
             report.condition_figures(result, load_episodes(out), out, prefix="")
     except OSError as e:  # an unwritable run directory, a full disk

@@ -37,6 +37,7 @@ from pathlib import Path
 
 from experiments.evaluate import env_dict
 from uavjax.envs.uav_env import EnvConfig
+from uavjax.io import atomic_write, read_json, write_json
 
 TRAIN_ENV = EnvConfig(trajectory="mixture", reference_distribution="train", initial_state="random_offset")
 """The training task: the mixture family drawn per episode, random starts (±1 m, ±0.5 m/s)."""
@@ -87,13 +88,13 @@ def _training_time(out: Path, result) -> dict:
     """Compile and run seconds of the training, kept in ``OUT/training_time.json`` (a later call that
     only re-evaluates a finished run keeps the original figures; a resumed one adds its own)."""
     path = out / "training_time.json"
-    old = json.loads(path.read_text()) if path.exists() else None
+    old = read_json(path)
     if result.run_seconds == 0 and result.compile_seconds == 0 and old is not None:
         return old
     timing = {"compile": result.compile_seconds, "run": result.run_seconds}
     if old is not None and result.resumed_from is not None:
         timing = {k: timing[k] + old.get(k, 0.0) for k in timing}
-    path.write_text(json.dumps(timing))
+    write_json(path, timing, indent=None)
     return timing
 
 
@@ -285,8 +286,8 @@ def main(argv: list[str] | None = None) -> int:
          "this_call": this_call, "acceptance_set": ACCEPTANCE_SET, "lines": lines, "accepted": ok,
          "matrix": res}, default=str))
     text = render(data)
-    (out / "general_tracker.md").write_text(text)
-    (out / "general_tracker.json").write_text(json.dumps(data, indent=1))
+    atomic_write(out / "general_tracker.md", text)
+    write_json(out / "general_tracker.json", data)
     print(text)
     return 0
 

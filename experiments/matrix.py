@@ -44,6 +44,7 @@ from experiments.evaluate import (ALGORITHM_ORDER, LABELS, _seed_number,  # noqa
                                   _solve_limit, discover_policies, training_env)
 from uavjax.envs.disturbances import state_noise_std
 from uavjax.envs.uav_env import EnvConfig
+from uavjax.io import atomic_write, write_json
 
 
 
@@ -302,9 +303,9 @@ def csv_text(result: dict) -> str:
 
 def write_outputs(result: dict, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    (out / "matrix.md").write_text(markdown(result))
-    (out / "matrix.csv").write_text(csv_text(result))
-    (out / "matrix.json").write_text(json.dumps(result, indent=1))
+    atomic_write(out / "matrix.md", markdown(result))
+    atomic_write(out / "matrix.csv", csv_text(result))
+    write_json(out / "matrix.json", result)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -52,7 +52,6 @@ if __name__ == "__main__" and "xla_backend_optimization_level" not in os.environ
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
 
 import dataclasses
-import hashlib
 import json
 import math
 import shlex
@@ -70,6 +69,7 @@ from experiments.evaluate import (ALGORITHM_ORDER, LABELS, EnvOverrides, Conditi
 from experiments.cli import one_line, parse_trajectory_params
 from uavjax.config import ALGORITHMS, ConfigError, TrainConfig
 from uavjax.envs.uav_env import EnvConfig
+from uavjax.io import atomic_write, file_digest, json_digest, read_json, write_json
 
 PIPELINE_ORDER: tuple[str, ...] = ("ddpg", "td3", "td3_lstm", "td3_bc", "td3_lstm_bc")
 EXPERT_SOURCES: tuple[str, ...] = ("td3", "td3_lstm")
@@ -300,7 +300,7 @@ def make_plan(options: Options, argv: list[str] | None = None) -> Plan:
                   "seed": options.expert_seed, "policies": options.expert_policies}
         if expert_spec not in ("pd", "trained"):
             expert = {"spec": "file", "path": str(Path(expert_spec).resolve()),
-                      "sha256": hashlib.sha256(Path(expert_spec).read_bytes()).hexdigest()}
+                      "sha256": file_digest(expert_spec)}
     noise_seeds = options.noise_seeds if options.noise_seeds is not None else preset.noise_seeds
     if noise_seeds < 1:
         raise UsageError(f"--noise-seeds = {noise_seeds} is invalid: allowed an integer >= 1")
@@ -348,24 +348,6 @@ def study_args(name: str, sizes: dict) -> dict:
 
 
 # -- helpers --------------------------------------------------------------------------------------
-def _digest(obj: Any) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name("." + path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    tmp.replace(path)
-
-
-def _read_json(path: Path) -> dict | None:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-
-
 def _jsonable(obj: Any) -> Any:
     return json.loads(json.dumps(obj, default=str))
 
@@ -423,9 +405,9 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
 
     config = plan.configs[alg]
     inputs = _jsonable({"config": config.to_dict(), "seeds": list(plan.seeds), "expert_sha256": expert_sha})
-    digest = _digest(inputs)
+    digest = json_digest(inputs)
     marker_path = _train_marker(plan, alg)
-    marker = _read_json(marker_path) if resume else None
+    marker = read_json(marker_path) if resume else None
     what = (f"train {LABELS[alg]}: {len(plan.seeds)} seed(s) x {config.episodes} episodes "
             f"({config.rounds} rounds of {config.num_envs} envs"
             + (f", after {config.bc_steps} behaviour-cloning steps" if config.uses_bc else "") + ")")
@@ -451,7 +433,7 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
               "compile_seconds": result.compile_seconds, "run_seconds": result.run_seconds,
               "checkpoint_seconds": result.checkpoint_seconds, "wall_seconds": time.perf_counter() - t,
               "resumed_from_chunk": result.resumed_from, "expert_sha256": expert_sha}
-    _write_json(marker_path, marker)
+    write_json(marker_path, marker)
     stages.info(f"{LABELS[alg]}: training-task position MAE per seed "
                 + ", ".join(fmt(v) for v in maes) + f" (mean {fmt(float(np.mean(maes)))}); "
                 f"wall {marker['wall_seconds']:.0f} s")
@@ -503,8 +485,7 @@ def expert_stage(plan: Plan, markers: dict[str, dict], resume: bool, stages: Sta
         policy_digests = {}
         if spec["spec"] == "trained":
             for src in sources:
-                policy_digests[src] = hashlib.sha256(
-                    (plan.out / src / "policy" / "policy.json").read_bytes()).hexdigest()
+                policy_digests[src] = file_digest(plan.out / src / "policy" / "policy.json")
         wanted = {"sweep_source": spec["spec"], "sweep_sources": sources,
                   "sweep_policy_digests": policy_digests, "sweep_env": env_dict(plan.train_env),
                   "sweep_episodes": spec["episodes"], "sweep_seed": spec["seed"],
@@ -590,13 +571,13 @@ def report_stage(plan: Plan, markers: dict, expert_meta: dict | None, cond_resul
                  resume: bool, figures: bool, stages: Stages) -> dict:
     from experiments import report
 
-    digest = _digest({"config": plan.config_dict(),
+    digest = json_digest({"config": plan.config_dict(),
                       "training": {a: markers[a]["digest"] for a in plan.algorithms},
                       "expert": (expert_meta or {}).get("sha256"),
                       "conditions": {k: v["inputs_digest"] for k, v in cond_results.items()},
                       "figures": figures})
     metrics_path, report_path = plan.out / "metrics.json", plan.out / "report.md"
-    old = _read_json(metrics_path) if resume else None
+    old = read_json(metrics_path) if resume else None
     figure_paths = [plan.out / "figures" / name for name in report.FIGURES] if figures else []
     if (old and old.get("inputs_digest") == digest and report_path.exists()
             and all(p.exists() for p in figure_paths)):
@@ -620,14 +601,12 @@ def report_stage(plan: Plan, markers: dict, expert_meta: dict | None, cond_resul
                       "action noise each seed's figure is the mean over the noise episodes",
         "rounding": "4 decimals, Python format(value, '.4f')",
     }
-    _write_json(metrics_path, metrics)
+    write_json(metrics_path, metrics)
     loaded = json.loads(metrics_path.read_text())
     if figures:
         episodes = {name: load_episodes(plan.out / "eval" / name) for name in cond_results}
         report.sweep_figures(plan.out, loaded, episodes)
-    tmp = report_path.with_name(".report.md.tmp")
-    tmp.write_text(report.render_report(loaded))
-    tmp.replace(report_path)
+    atomic_write(report_path, report.render_report(loaded))
     stages.info(f"wrote {metrics_path}, {report_path}" + (f" and {len(figure_paths)} figures in "
                                                            f"{plan.out / 'figures'}" if figures else ""))
     return loaded
@@ -637,17 +616,13 @@ def _study_marker(plan: Plan, name: str) -> Path:
     return plan.out / name / "sweep_study.json"
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _check_studies(plan: Plan, resume: bool) -> None:
     """Refuse a study whose directory holds one run with other arguments (before anything runs)."""
     if not resume:
         return
     for name, args in plan.studies.items():
         path = _study_marker(plan, name)
-        old = _read_json(path)
+        old = read_json(path)
         if old is None:
             continue
         old_args = old.get("args") if isinstance(old.get("args"), dict) else {}
@@ -675,16 +650,16 @@ def study_stage(plan: Plan, name: str, resume: bool, stages: Stages) -> dict:
     out = plan.out / name
     output = out / STUDY_OUTPUT[name]
     marker_path = _study_marker(plan, name)
-    digest = _digest({"study": name, "args": args})
-    marker = _read_json(marker_path) if resume else None
+    digest = json_digest({"study": name, "args": args})
+    marker = read_json(marker_path) if resume else None
     what = _describe_study(name, args)
     if (marker is not None and marker.get("done") and marker.get("digest") == digest
-            and output.exists() and marker.get("output_sha256") == _sha256(output)):
+            and output.exists() and marker.get("output_sha256") == file_digest(output)):
         stages.start(what + " — done already, skipped")
         return json.loads(output.read_text())
     stages.start(what)
     started = {"study": name, "digest": digest, "args": args, "done": False}
-    _write_json(marker_path, started)
+    write_json(marker_path, started)
     t = time.perf_counter()
     if name == "general_tracker":
         from experiments import general_tracker
@@ -700,8 +675,8 @@ def study_stage(plan: Plan, name: str, resume: bool, stages: Stages) -> dict:
         ablation.main(dataclasses.replace(ablation.args_from_dict(args), out=out))
     if not output.exists():
         raise RuntimeError(f"study {name} wrote no {output}")
-    _write_json(marker_path, {**started, "done": True, "output": output.name,
-                              "output_sha256": _sha256(output),
+    write_json(marker_path, {**started, "done": True, "output": output.name,
+                              "output_sha256": file_digest(output),
                               "wall_seconds": time.perf_counter() - t})
     stages.info(f"{name}: wrote {output} in {time.perf_counter() - t:.0f} s")
     return json.loads(output.read_text())
@@ -722,9 +697,7 @@ def studies_report_stage(plan: Plan, metrics: dict, results: dict[str, dict], st
         return
     if what:
         stages.start(what)
-    tmp = path.with_name(".report.md.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    atomic_write(path, text)
     if what:
         stages.info(f"wrote {path}")
 
@@ -733,14 +706,14 @@ def studies_report_stage(plan: Plan, metrics: dict, results: dict[str, dict], st
 def _check_config(plan: Plan, resume: bool) -> None:
     path = plan.out / "config.json"
     current = _jsonable(plan.config_dict())
-    old = _read_json(path)
+    old = read_json(path)
     same = old is not None and _same(old, current, _normal_config)
     if resume and old is not None and not same:
         keys = sorted(k for k in set(old) | set(current) if old.get(k) != current.get(k))
         raise UsageError(f"{path} holds another configuration (differs in {keys}): use another --out, "
                          "or --no-resume to redo everything in this directory")
     if not same:
-        _write_json(path, current)
+        write_json(path, current)
 
 
 def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures: bool = True) -> dict:

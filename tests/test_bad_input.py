@@ -464,14 +464,14 @@ def test_cli_disk_full_while_writing_the_results_is_one_line_and_the_rerun_write
         flags += [flag, *map(str, value)] if isinstance(value, tuple) else [flag, str(value)]
     out = tmp_path / "out"
     argv = ["--out", out, "--seeds", "2", "--expert", expert_path, "--no-progress", *flags]
-    real = policy_module._write_atomic
+    real = policy_module.atomic_write
 
     def write(path, data):
         if path.parent.parent.name == "seed_1" and path.name == "actor.msgpack":
             raise _enospc(path)
         return real(path, data)
 
-    monkeypatch.setattr(policy_module, "_write_atomic", write)
+    monkeypatch.setattr(policy_module, "atomic_write", write)
     rc, line = run_cli(argv, capsys)
     run_dir = out / CONFIG.algorithm
     assert rc == 1
@@ -481,7 +481,7 @@ def test_cli_disk_full_while_writing_the_results_is_one_line_and_the_rerun_write
             f"{run_dir / 'checkpoints'}: rerun the same command to write them") in line
     assert not (run_dir / "seed_1" / "policy" / "policy.json").exists()
 
-    monkeypatch.setattr(policy_module, "_write_atomic", real)
+    monkeypatch.setattr(policy_module, "atomic_write", real)
     from experiments.train import main
 
     assert main([str(a) for a in argv]) == 0

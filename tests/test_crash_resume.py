@@ -101,14 +101,15 @@ HOOK = textwrap.dedent('''
             module.AtomicRenameTemporaryPath.finalize = wrapped
 
         def _inside_outputs(module):
-            write = module._write_atomic
+            write = module.atomic_write
 
             def wrapped(path, data):
-                write(path, data)
+                written = write(path, data)
                 if path.name == "actor.msgpack" and path.parent.parent.name == f"seed_{_ARG}":
                     _die(f"after {path}")
+                return written
 
-            module._write_atomic = wrapped
+            module.atomic_write = wrapped
 
         _HOOKS = {"before_checkpoint": ("uavjax.checkpoint", _before_checkpoint),
                   "inside_checkpoint": ("orbax.checkpoint._src.path.atomicity", _inside_checkpoint),

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import json
 import logging as _logging
 import os
@@ -56,6 +55,7 @@ import jax
 import numpy as np
 
 from uavjax.config import TrainConfig
+from uavjax.io import array_digest, to_jsonable
 
 FORMAT_VERSION = 1
 
@@ -111,31 +111,13 @@ def host_copy(x) -> np.ndarray:
     return np.array(x, copy=True)
 
 
-def to_jsonable(obj: Any) -> Any:
-    """``obj`` with numpy scalars/arrays as Python numbers/lists and tuples as lists (exact for
-    float32: a float32 is exactly representable as a Python float, and ``repr`` round-trips)."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, (np.ndarray, jax.Array)):
-        return np.asarray(obj).tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
 def _canonical(obj: Any) -> bytes:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=True).encode()
 
 
 def _digest(meta: dict, leaves: Sequence[np.ndarray]) -> str:
-    h = hashlib.sha256()
-    h.update(_canonical({k: v for k, v in meta.items() if k != "sha256"}))
-    for leaf in leaves:
-        h.update(str((leaf.dtype.str, leaf.shape)).encode())
-        h.update(np.ascontiguousarray(leaf).tobytes())
-    return h.hexdigest()
+    return array_digest(leaves, with_dtype=True,
+                        head=_canonical({k: v for k, v in meta.items() if k != "sha256"}))
 
 
 def _flatten_dict(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -190,12 +172,7 @@ def describe_differences(saved: dict, current: dict, names: Sequence[str],
 
 def expert_digest(expert) -> str:
     """SHA-256 of an expert dataset's arrays (shape, dtype and bytes)."""
-    h = hashlib.sha256()
-    for a in (expert.observations, expert.actions):
-        a = host_copy(a)
-        h.update(str((a.dtype.str, a.shape)).encode())
-        h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()
+    return array_digest([host_copy(expert.observations), host_copy(expert.actions)], with_dtype=True)
 
 
 def _leaf_table(tree) -> tuple[list[str], list[Any], Any]:

@@ -10,9 +10,7 @@ clean action in the state actually reached.
 """
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import hashlib
 import json
 import os
 from typing import Any
@@ -25,6 +23,7 @@ from flax import struct
 from uavjax.agents.td3 import Demonstrations
 from uavjax.envs.dynamics import ACTION_BOUND
 from uavjax.envs.uav_env import UAVTrackingEnv
+from uavjax.io import array_digest, atomic_write
 
 FORMAT_VERSION = 1
 
@@ -107,19 +106,8 @@ def save(dataset: ExpertDataset, path: str | os.PathLike) -> None:
     obs = np.asarray(dataset.observations, np.float32)
     actions = np.asarray(dataset.actions, np.float32)
     meta = {"format_version": FORMAT_VERSION, "sha256": _digest(obs, actions), **dataset.metadata}
-    path = os.fspath(path)
-    tmp = path + ".tmp"
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, observations=obs, actions=actions,
-                     metadata=np.frombuffer(json.dumps(meta).encode(), np.uint8))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):  # e.g. a full disk: leave no partial file behind
-            os.remove(tmp)
-        raise
+    atomic_write(path, lambda f: np.savez(f, observations=obs, actions=actions,
+                                          metadata=np.frombuffer(json.dumps(meta).encode(), np.uint8)))
 
 
 def load(path: str | os.PathLike) -> ExpertDataset:
@@ -153,11 +141,7 @@ def load(path: str | os.PathLike) -> ExpertDataset:
 
 
 def _digest(*arrays: np.ndarray) -> str:
-    h = hashlib.sha256()
-    for a in arrays:
-        h.update(str(a.shape).encode())
-        h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()
+    return array_digest(arrays, with_dtype=False)
 
 
 def placeholder(window: int = 1) -> ExpertDataset:

@@ -16,7 +16,6 @@ first observation at reset), exactly as :func:`uavjax.trainer.window_policy` doe
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -30,6 +29,7 @@ from flax import serialization
 from uavjax.config import TrainConfig
 from uavjax.envs.dynamics import ACTION_SIZE
 from uavjax.envs.uav_env import OBSERVATION_SIZE
+from uavjax.io import atomic_write, bytes_digest, to_jsonable
 
 FORMAT_VERSION = 1
 PARAMS_FILE = "actor.msgpack"
@@ -77,15 +77,6 @@ def _compare(got: dict, want: dict) -> str | None:
     return None
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def save_policy(path: str | os.PathLike, trainer_config: TrainConfig, actor_params: Any,
                 metadata: dict | None = None) -> Path:
     """Write the actor ``actor_params`` (one seed's, unbatched) of a ``trainer_config`` run to the
@@ -101,22 +92,22 @@ def save_policy(path: str | os.PathLike, trainer_config: TrainConfig, actor_para
         raise PolicyError(f"actor_params do not fit the {trainer_config.algorithm} actor of this config: "
                           f"{problem} (pass one seed's parameters, e.g. "
                           "jax.tree.map(lambda x: x[i], state.agent.actor))")
-    from uavjax.checkpoint import host_copy, to_jsonable
+    from uavjax.checkpoint import host_copy
 
     params = jax.tree.map(host_copy, actor_params)
     data = serialization.to_bytes(params)
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
-    _write_atomic(path / PARAMS_FILE, data)
+    atomic_write(path / PARAMS_FILE, data)
     meta = {
         "format_version": FORMAT_VERSION,
         "network": network_config(trainer_config),
         "train_config": trainer_config.to_dict(),
         "params_file": PARAMS_FILE,
-        "params_sha256": hashlib.sha256(data).hexdigest(),
+        "params_sha256": bytes_digest(data),
         "metadata": to_jsonable(metadata or {}),
     }
-    _write_atomic(path / META_FILE, json.dumps(to_jsonable(meta), indent=1).encode())
+    atomic_write(path / META_FILE, json.dumps(to_jsonable(meta), indent=1))
     return path
 
 
@@ -155,7 +146,7 @@ def load_policy(path: str | os.PathLike) -> "Policy":
         data = params_path.read_bytes()
     except FileNotFoundError:
         raise PolicyError(f"{path} is not a complete policy: {meta['params_file']} is missing") from None
-    if hashlib.sha256(data).hexdigest() != meta["params_sha256"]:
+    if bytes_digest(data) != meta["params_sha256"]:
         raise PolicyError(f"{params_path} is damaged: its SHA-256 does not match {META_FILE} "
                           "(truncated, altered or from another save)")
 

@@ -32,7 +32,6 @@ from __future__ import annotations
 import concurrent.futures
 import csv
 import dataclasses
-import io
 import json
 import os
 import shutil
@@ -48,10 +47,11 @@ import numpy as np
 
 from uavjax import evaluation, experts
 from uavjax.checkpoint import (Checkpointer, CheckpointError, ConfigMismatchError, config_mismatches,
-                               describe_differences, expert_digest, host_copy, to_jsonable)
+                               describe_differences, expert_digest, host_copy)
 from uavjax.config import TrainConfig
 from uavjax.experts import ExpertDataset
-from uavjax.policy import _write_atomic, load_policy, save_policy
+from uavjax.io import atomic_text, to_jsonable
+from uavjax.policy import load_policy, save_policy
 from uavjax.trainer import EvalLog, RoundLog, TrainState, make_train
 
 ROUND_FIELDS = RoundLog._fields
@@ -405,21 +405,6 @@ def _append(logs: dict, round_logs: RoundLog, eval_log: EvalLog) -> None:
             row.append(float(values[i]))
 
 
-class _atomic_text:
-    """``with _atomic_text(path) as f``: text written to ``f`` replaces ``path`` at once when the
-    block ends (temporary file, fsync, rename): a crash never leaves a half-written file."""
-
-    def __init__(self, path: Path):
-        self.path, self.buffer = Path(path), io.StringIO(newline="")
-
-    def __enter__(self):
-        return self.buffer
-
-    def __exit__(self, exc_type, *exc):
-        if exc_type is None:
-            _write_atomic(self.path, self.buffer.getvalue().encode())
-
-
 def _fmt(v: float) -> str:
     return "" if v is None else repr(float(v))
 
@@ -428,7 +413,7 @@ def write_round_csv(path: Path, config: TrainConfig, logs: dict, seed_index: int
     """The per-round log of one seed (see the module docstring)."""
     rounds = logs["rounds"]
     n = len(rounds["return_mean"][seed_index])
-    with _atomic_text(path) as f:
+    with atomic_text(path) as f:
         w = csv.writer(f)
         w.writerow(["round", "episodes", "return_mean", "return_std", "critic_loss", "actor_loss",
                     "q_mean", "nonfinite", "eval_position_mae", "eval_position_rmse",
@@ -619,7 +604,7 @@ def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str 
                     metadata={"seed": seed, "episodes": config.episodes, "expert_sha256": expert_sha})
         write_round_csv(seed_dir / "train_log.csv", config, logs, i)
         if logs["bc_loss"] and logs["bc_loss"][i]:
-            with _atomic_text(seed_dir / "bc_loss.csv") as f:
+            with atomic_text(seed_dir / "bc_loss.csv") as f:
                 w = csv.writer(f)
                 w.writerow(["step", "bc_loss"])
                 w.writerows((j, repr(v)) for j, v in enumerate(logs["bc_loss"][i]))
@@ -645,7 +630,7 @@ def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str 
             "timing_seconds": {"compile": result.compile_seconds, "run": result.run_seconds,
                                "checkpoints": result.checkpoint_seconds},
         }
-        with _atomic_text(seed_dir / "metrics.json") as f:
+        with atomic_text(seed_dir / "metrics.json") as f:
             json.dump(to_jsonable(metrics), f, indent=1)
         result.seed_dirs.append(seed_dir)
         result.metrics.append(metrics)
