@@ -44,6 +44,7 @@ import tyro
 
 from uavjax.envs.uav_env import INITIAL_STATES, EnvConfig
 from uavjax.io import atomic_write, file_digest, json_digest, write_json
+from uavjax.validation import is_number
 from experiments.cli import one_line, parse_trajectory_params
 
 ALGORITHM_ORDER: tuple[str, ...] = ("td3_lstm_bc", "td3_bc", "td3_lstm", "td3", "ddpg")
@@ -94,30 +95,16 @@ class Condition:
         return paper_key(self.env)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "label": self.label, "env": env_dict(self.env),
+        return {"name": self.name, "label": self.label, "env": self.env.to_dict(),
                 "noise_seeds": list(self.noise_seeds), "paper_key": self.paper_key,
                 "tell_policy_dt": self.tell_policy_dt,
                 "limit_note": limit_note(self.env)}
 
 
-def env_dict(env: EnvConfig) -> dict:
-    """``env`` as JSON-able data (tuples as lists, reference parameters as a mapping)."""
-    d = dataclasses.asdict(env)
-    d["trajectory_params"] = dict(env.trajectory_params)
-    return json.loads(json.dumps(d))
-
-
-def env_from_dict(d: dict) -> EnvConfig:
-    """Inverse of :func:`env_dict`; fields added to EnvConfig since ``d`` was written take their
-    defaults."""
-    d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-    return EnvConfig(**d)
-
-
 def normal_condition(d: dict) -> dict:
     """A stored condition dict as the current code writes it (``ValueError``/``TypeError`` if it no
     longer fits EnvConfig)."""
-    return {**d, "env": env_dict(env_from_dict(d["env"]))}
+    return {**d, "env": EnvConfig.from_dict(d["env"]).to_dict()}
 
 
 def paper_key(env: EnvConfig) -> str | None:
@@ -163,7 +150,7 @@ def condition_name(env: EnvConfig, base: EnvConfig) -> str:
             continue
         if isinstance(value, str):
             parts.append(value)
-        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        elif is_number(value):
             parts.append(f"{_SHORT_NAMES.get(name, name)}{value:g}")
         else:
             parts.append(f"{name}{value}")
@@ -219,10 +206,10 @@ def training_env(run_dir: Path, policies: dict[str, list[Path]]) -> EnvConfig:
     if cfg.exists():
         d = json.loads(cfg.read_text())
         if "train_env" in d:
-            return env_from_dict(d["train_env"])
+            return EnvConfig.from_dict(d["train_env"])
     for dirs in policies.values():
         meta = json.loads((dirs[0] / "policy.json").read_text())
-        return env_from_dict(meta["train_config"]["env"])
+        return EnvConfig.from_dict(meta["train_config"]["env"])
     return EnvConfig()
 
 

@@ -35,7 +35,6 @@ import sys
 import time
 from pathlib import Path
 
-from experiments.evaluate import env_dict
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.io import atomic_write, read_json, write_json
 
@@ -56,7 +55,7 @@ def collect_expert(out: Path, episodes: int, noise: float, seed: int, log=print)
     path = out / "expert" / "expert.npz"
     wanted = {"source": "pd_controller(mode='observation')", "reference_distribution": "train",
               "episodes": episodes, "execution_noise_std": noise, "seed": seed,
-              "env": env_dict(TRAIN_ENV)}
+              "env": TRAIN_ENV.to_dict()}
     if path.exists():
         try:
             dataset = experts.load(path)

@@ -63,9 +63,9 @@ from typing import Annotated, Any, Literal, Optional
 
 import tyro
 
-from experiments.evaluate import (ALGORITHM_ORDER, LABELS, EnvOverrides, Condition, env_dict,
-                                  env_from_dict, evaluate_condition, fmt, load_episodes,
-                                  normal_condition, paper_conditions)
+from experiments.evaluate import (ALGORITHM_ORDER, LABELS, EnvOverrides, Condition,
+                                  evaluate_condition, fmt, load_episodes, normal_condition,
+                                  paper_conditions)
 from experiments.cli import one_line, parse_trajectory_params
 from uavjax.config import ALGORITHMS, ConfigError, TrainConfig
 from uavjax.envs.uav_env import EnvConfig
@@ -235,7 +235,7 @@ class Plan:
     def config_dict(self) -> dict:
         return {"format_version": FORMAT_VERSION, "name": self.name, "preset": self.preset,
                 "algorithms": list(self.algorithms), "trained_algorithms": list(self.trained),
-                "seeds": list(self.seeds), "train_env": env_dict(self.train_env),
+                "seeds": list(self.seeds), "train_env": self.train_env.to_dict(),
                 "train_configs": {a: self.configs[a].to_dict() for a in self.trained},
                 "expert": self.expert, "conditions": [c.to_dict() for c in self.conditions]}
 
@@ -355,17 +355,12 @@ def _jsonable(obj: Any) -> Any:
 def _normal_train_config(d: dict) -> dict:
     """A stored TrainConfig dict as the current code writes it (fields added since take their
     defaults); raises if it no longer fits."""
-    d = dict(d)
-    env = env_from_dict(d.pop("env"))
-    for name in ("actor_hidden", "critic_hidden"):
-        if name in d:
-            d[name] = tuple(d[name])
-    return _jsonable(TrainConfig(env=env, **d).to_dict())
+    return _jsonable(TrainConfig.from_dict(d).to_dict())
 
 
 def _normal_config(d: dict) -> dict:
     """A stored ``config.json`` as the current code writes it."""
-    return {**d, "train_env": env_dict(env_from_dict(d["train_env"])),
+    return {**d, "train_env": EnvConfig.from_dict(d["train_env"]).to_dict(),
             "train_configs": {a: _normal_train_config(c) for a, c in d["train_configs"].items()},
             "conditions": [normal_condition(c) for c in d["conditions"]]}
 
@@ -457,7 +452,7 @@ def _expert_matches(meta: dict, wanted: dict) -> bool:
         got = meta.get(key)
         if key == "sweep_env":
             try:
-                got = env_dict(env_from_dict(got))
+                got = EnvConfig.from_dict(got).to_dict()
             except (TypeError, ValueError, AttributeError):
                 return False
         if _jsonable(got) != _jsonable(value):
@@ -487,7 +482,7 @@ def expert_stage(plan: Plan, markers: dict[str, dict], resume: bool, stages: Sta
             for src in sources:
                 policy_digests[src] = file_digest(plan.out / src / "policy" / "policy.json")
         wanted = {"sweep_source": spec["spec"], "sweep_sources": sources,
-                  "sweep_policy_digests": policy_digests, "sweep_env": env_dict(plan.train_env),
+                  "sweep_policy_digests": policy_digests, "sweep_env": plan.train_env.to_dict(),
                   "sweep_episodes": spec["episodes"], "sweep_seed": spec["seed"],
                   "sweep_execution_noise_std": spec["execution_noise_std"]}
     if resume and path.exists():
@@ -536,7 +531,7 @@ def expert_stage(plan: Plan, markers: dict[str, dict], resume: bool, stages: Sta
             actions.append(d.actions)
         dataset = ExpertDataset(jnp.concatenate(obs), jnp.concatenate(actions),
                                 {**wanted, "description": description,
-                                 "env": env_dict(env_base), "num_episodes": n,
+                                 "env": env_base.to_dict(), "num_episodes": n,
                                  "execution_noise_std": noise,
                                  "starts": {"rest": sum(c for c, b in zip(counts, blocks) if b[3] == "rest"),
                                             "random_offset": sum(c for c, b in zip(counts, blocks)
@@ -589,7 +584,7 @@ def report_stage(plan: Plan, markers: dict, expert_meta: dict | None, cond_resul
         "inputs_digest": digest,
         "run": {"name": plan.name, "preset": plan.preset, "command": plan.command,
                 "algorithms": list(plan.algorithms), "seeds": list(plan.seeds),
-                "integrator": plan.train_env.integrator, "train_env": env_dict(plan.train_env),
+                "integrator": plan.train_env.integrator, "train_env": plan.train_env.to_dict(),
                 "notes": plan.notes},
         "training": _training_summary(plan, markers),
         "expert": {"description": (expert_meta or {}).get("description", "none (no BC agent)"),

@@ -156,7 +156,7 @@ def make_pd_expert(config: TrainConfig, out: Path, episodes: int, noise: float, 
         try:
             dataset = experts.load(path)
             meta = dataset.metadata
-            if (meta.get("env") == experts.env_config_dict(env) and meta.get("num_episodes") == episodes
+            if (meta.get("env") == env.config.to_dict() and meta.get("num_episodes") == episodes
                     and meta.get("execution_noise_std") == noise
                     and all(meta.get(k) == v for k, v in wanted.items())):
                 return dataset, path

@@ -56,6 +56,7 @@ import numpy as np
 
 from uavjax.config import TrainConfig
 from uavjax.io import array_digest, to_jsonable
+from uavjax.validation import is_integer
 
 FORMAT_VERSION = 1
 
@@ -202,7 +203,7 @@ class Checkpointer:
     """
 
     def __init__(self, directory: str | os.PathLike, keep: int = 3):
-        if not isinstance(keep, int) or isinstance(keep, bool) or keep < 1:
+        if not is_integer(keep, 1):
             raise ValueError(f"keep = {keep!r} is invalid: allowed an integer >= 1")
         import orbax.checkpoint as ocp  # imported here: it takes a second and most users never need it
 

@@ -15,6 +15,7 @@ from flax import struct
 
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.errors import ConfigError
+from uavjax.validation import check_known_fields, fail, is_finite_number, is_integer, is_number
 
 ALGORITHMS: tuple[str, ...] = ("ddpg", "td3", "td3_lstm", "td3_bc", "td3_lstm_bc")
 CRITIC_INPUTS: tuple[str, ...] = ("own", "actor_features")
@@ -28,15 +29,6 @@ BC_REGULARISATIONS: tuple[str, ...] = ("none", "paper", "td3bc")
 DEFAULT_EPISODES: dict[str, int] = {
     "ddpg": 8192, "td3": 8192, "td3_lstm": 4096, "td3_bc": 2048, "td3_lstm_bc": 1024,
 }
-
-
-def _is_number(value: Any) -> bool:
-    """A Python int or float, not a bool (``True`` is an int to Python, never a rate to a user)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-def _fail(owner: str, field: str, value: Any, allowed: str) -> None:
-    raise ConfigError(f"{owner}.{field} = {value!r} is invalid: allowed {allowed}")
 
 
 @struct.dataclass
@@ -135,9 +127,9 @@ class TrainConfig:
     def __post_init__(self):
         owner = "TrainConfig"
         if self.algorithm not in ALGORITHMS:
-            _fail(owner, "algorithm", self.algorithm, f"one of {ALGORITHMS}")
+            fail(owner, "algorithm", self.algorithm, f"one of {ALGORITHMS}")
         if not isinstance(self.env, EnvConfig):
-            _fail(owner, "env", self.env, "an EnvConfig")
+            fail(owner, "env", self.env, "an EnvConfig")
         if self.episodes is None:
             object.__setattr__(self, "episodes", DEFAULT_EPISODES[self.algorithm])
         if self.bc_regularisation is None:
@@ -147,55 +139,52 @@ class TrainConfig:
         for name in ("window", "episodes", "num_envs", "updates_per_step", "batch_size",
                      "buffer_steps", "warmup_steps", "policy_delay", "lstm_size", "bc_batch_size",
                      "chunk_rounds", "n_step"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                _fail(owner, name, value, "an integer >= 1")
+            if not is_integer(getattr(self, name), 1):
+                fail(owner, name, getattr(self, name), "an integer >= 1")
         for name in ("bc_steps", "actor_freeze_steps"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                _fail(owner, name, value, "an integer >= 0")
+            if not is_integer(getattr(self, name), 0):
+                fail(owner, name, getattr(self, name), "an integer >= 0")
         for name in ("actor_hidden", "critic_hidden"):
             value = getattr(self, name)
             value = tuple(value) if isinstance(value, (tuple, list)) else None
-            if not value or not all(isinstance(w, int) and not isinstance(w, bool) and w >= 1
-                                    for w in value):
-                _fail(owner, name, getattr(self, name), "a non-empty tuple of integers >= 1")
+            if not value or not all(is_integer(w, 1) for w in value):
+                fail(owner, name, getattr(self, name), "a non-empty tuple of integers >= 1")
             object.__setattr__(self, name, value)
         for name in ("bootstrap_truncation", "random_warmup"):
             if not isinstance(getattr(self, name), bool):
-                _fail(owner, name, getattr(self, name), "True or False")
+                fail(owner, name, getattr(self, name), "True or False")
         if self.critic_input not in CRITIC_INPUTS:
-            _fail(owner, "critic_input", self.critic_input, f"one of {CRITIC_INPUTS}")
+            fail(owner, "critic_input", self.critic_input, f"one of {CRITIC_INPUTS}")
         if self.bc_regularisation not in BC_REGULARISATIONS:
-            _fail(owner, "bc_regularisation", self.bc_regularisation, f"one of {BC_REGULARISATIONS}")
+            fail(owner, "bc_regularisation", self.bc_regularisation, f"one of {BC_REGULARISATIONS}")
         if self.bc_regularisation != "none" and not self.uses_bc:
-            _fail(owner, "bc_regularisation", self.bc_regularisation,
+            fail(owner, "bc_regularisation", self.bc_regularisation,
                   "'none' unless the algorithm is td3_bc or td3_lstm_bc (it needs an expert dataset)")
         if self.episodes % self.num_envs:
-            _fail(owner, "episodes", self.episodes, f"a multiple of num_envs = {self.num_envs}")
+            fail(owner, "episodes", self.episodes, f"a multiple of num_envs = {self.num_envs}")
         if self.window > self.env.episode_steps:
-            _fail(owner, "window", self.window, f"<= env.episode_steps = {self.env.episode_steps}")
+            fail(owner, "window", self.window, f"<= env.episode_steps = {self.env.episode_steps}")
         if self.n_step > self.env.episode_steps:
-            _fail(owner, "n_step", self.n_step, f"<= env.episode_steps = {self.env.episode_steps}")
+            fail(owner, "n_step", self.n_step, f"<= env.episode_steps = {self.env.episode_steps}")
         if self.buffer_steps * self.num_envs < self.batch_size:
-            _fail(owner, "batch_size", self.batch_size,
+            fail(owner, "batch_size", self.batch_size,
                   f"<= buffer_steps * num_envs = {self.buffer_steps * self.num_envs}")
         if self.warmup_steps * self.num_envs < self.batch_size:
-            _fail(owner, "warmup_steps", self.warmup_steps,
+            fail(owner, "warmup_steps", self.warmup_steps,
                   f">= batch_size / num_envs = {math.ceil(self.batch_size / self.num_envs)} "
                   "(the first update needs a full batch)")
         if self.warmup_steps > self.total_steps:
-            _fail(owner, "warmup_steps", self.warmup_steps, f"<= the run's {self.total_steps} steps")
+            fail(owner, "warmup_steps", self.warmup_steps, f"<= the run's {self.total_steps} steps")
         for name in ("actor_lr", "critic_lr", "bc_lr", "tau", "gamma"):
             value = getattr(self, name)
-            if not (_is_number(value) and 0 < value <= 1):
-                _fail(owner, name, value, "a number in (0, 1]")
+            if not (is_number(value) and 0 < value <= 1):
+                fail(owner, name, value, "a number in (0, 1]")
         for name in ("exploration_noise", "target_noise", "target_noise_clip", "td3bc_alpha"):
             value = getattr(self, name)
-            if not (_is_number(value) and math.isfinite(value) and value >= 0):
-                _fail(owner, name, value, "a finite number >= 0")
-        if not (_is_number(self.bc_weight) and 0 <= self.bc_weight <= 1):
-            _fail(owner, "bc_weight", self.bc_weight, "a number in [0, 1]")
+            if not (is_finite_number(value) and value >= 0):
+                fail(owner, name, value, "a finite number >= 0")
+        if not (is_number(self.bc_weight) and 0 <= self.bc_weight <= 1):
+            fail(owner, "bc_weight", self.bc_weight, "a number in [0, 1]")
 
     # -- derived ------------------------------------------------------------------------------------
     @property
@@ -242,15 +231,12 @@ class TrainConfig:
         )
 
     def replace(self, **overrides: Any) -> "TrainConfig":
-        fields = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(overrides) - fields)
-        if unknown:
-            raise ConfigError(f"unknown TrainConfig field(s) {unknown}; known fields: {sorted(fields)}")
+        check_known_fields("TrainConfig", TrainConfig, overrides)
         return dataclasses.replace(self, **overrides)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["env"]["trajectory_params"] = dict(self.env.trajectory_params)
+        d["env"] = self.env.to_dict()
         return d
 
     @classmethod
@@ -263,12 +249,9 @@ class TrainConfig:
         env = d.pop("env", {})
         if not isinstance(env, dict):
             raise ConfigError(f"TrainConfig.env = {env!r} is invalid: allowed a dict of EnvConfig fields")
-        for owner, cls_, given in (("EnvConfig", EnvConfig, env), ("TrainConfig", cls, d)):
-            known = {f.name for f in dataclasses.fields(cls_)}
-            unknown = sorted(set(given) - known)
-            if unknown:
-                raise ConfigError(f"unknown {owner} field(s) {unknown}; known fields: {sorted(known)}")
+        check_known_fields("EnvConfig", EnvConfig, env)
+        check_known_fields("TrainConfig", cls, d)
         for name in ("actor_hidden", "critic_hidden"):
             if isinstance(d.get(name), list):
                 d[name] = tuple(d[name])
-        return cls(env=EnvConfig(**env), **d)
+        return cls(env=EnvConfig.from_dict(env), **d)

@@ -10,10 +10,8 @@ clean action in the state actually reached.
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -87,15 +85,9 @@ def collect(env: UAVTrackingEnv, init, apply, key: jax.Array, num_episodes: int,
         return obs, actions
 
     obs, actions = jax.jit(jax.vmap(episode))(jax.random.split(key, num_episodes))
-    meta = {"env": env_config_dict(env), "num_episodes": num_episodes,
+    meta = {"env": env.config.to_dict(), "num_episodes": num_episodes,
             "execution_noise_std": execution_noise_std, **(metadata or {})}
     return ExpertDataset(observations=obs, actions=actions, metadata=meta)
-
-
-def env_config_dict(env: UAVTrackingEnv) -> dict:
-    d = dataclasses.asdict(env.config)
-    d["trajectory_params"] = dict(env.config.trajectory_params)
-    return d
 
 
 # -- files ----------------------------------------------------------------------------------------

@@ -53,6 +53,7 @@ from uavjax.experts import ExpertDataset
 from uavjax.io import atomic_text, to_jsonable
 from uavjax.policy import load_policy, save_policy
 from uavjax.trainer import EvalLog, RoundLog, TrainState, make_train
+from uavjax.validation import is_integer
 
 ROUND_FIELDS = RoundLog._fields
 EVAL_FIELDS = EvalLog._fields
@@ -189,7 +190,7 @@ def _prepare_run_dir(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, see
 
 def normalise_seeds(seeds: int | Sequence[int]) -> tuple[int, ...]:
     """``4`` → ``(0, 1, 2, 3)``; a sequence of distinct integers in [0, 2³¹) stays as it is."""
-    if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+    if is_integer(seeds, numpy=True):
         if seeds < 1:
             raise ValueError(f"seeds = {seeds!r} is invalid: allowed a count >= 1 or a list of seeds")
         return tuple(range(int(seeds)))
@@ -464,7 +465,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
       CheckpointWriteError: a checkpoint write failed (disk full …); the previous one is intact.
       NonFiniteError: a NaN/inf appeared (the last good checkpoint is kept).
     """
-    if not isinstance(checkpoint_every, int) or isinstance(checkpoint_every, bool) or checkpoint_every < 1:
+    if not is_integer(checkpoint_every, 1):
         raise ValueError(f"checkpoint_every = {checkpoint_every!r} is invalid: allowed an integer >= 1")
     seeds = normalise_seeds(seeds)
     expert = _prepare_expert(config, expert)

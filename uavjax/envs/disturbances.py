@@ -47,13 +47,14 @@ import numpy as np
 
 from uavjax.envs.dynamics import ACTION_SIZE
 from uavjax.envs.references import sincos
+from uavjax.validation import is_finite_number, is_integer, is_number
 
 OBSERVATION_NOISE_SIZE = 15
 
 
 def _floats(value: Any) -> tuple[float, ...] | None:
     """A scalar or a sequence of numbers as a tuple of floats; ``None`` if it is neither."""
-    if isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool):
+    if is_number(value, numpy=True):
         return (float(value),)
     if isinstance(value, (tuple, list, np.ndarray)):
         try:
@@ -67,7 +68,7 @@ def _floats(value: Any) -> tuple[float, ...] | None:
 def normalise_vector(value: Any, size: int, *, scalar_ok: bool) -> float | tuple[float, ...] | None:
     """A config value as a float (if ``scalar_ok`` and scalar) or a ``size``-tuple of floats; ``None``
     if it is neither (the caller reports the error). Lists (from JSON) become tuples."""
-    if isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool):
+    if is_number(value, numpy=True):
         return float(value) if scalar_ok else None
     values = _floats(value)
     if values is None or len(values) != size:
@@ -143,7 +144,7 @@ def validate(config, check) -> None:
     set_("wind_gust_frequency", freq)
 
     n = config.action_delay_steps
-    check(isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 0,
+    check(is_integer(n, 0, numpy=True),
           "action_delay_steps", n, "an integer >= 0 (steps)")
     set_("action_delay_steps", int(n))
 
@@ -152,7 +153,7 @@ def validate(config, check) -> None:
           config.action_gain, f"a finite number or {ACTION_SIZE} of them")
     set_("action_gain", gain)
     r = config.action_gain_range
-    check(isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r >= 0,
+    check(is_finite_number(r) and r >= 0,
           "action_gain_range", r, "a finite number >= 0")
     set_("action_gain_range", float(r))
 

@@ -18,6 +18,7 @@ from uavjax.envs import reference_distribution as ref_dist
 from uavjax.envs.dynamics import ACTION_SIZE, INTEGRATORS, UAVState
 from uavjax.envs.references import REFERENCES, get_reference
 from uavjax.errors import ConfigError
+from uavjax.validation import check_known_fields, checker, is_finite_number, is_integer
 
 OBSERVATION_SIZE = 15
 """``[p, v, Θ, ω, p_ref]``: 3 numbers each (SPEC §2)."""
@@ -33,9 +34,7 @@ OBSERVATION_LAYOUT: dict[str, slice] = {
 INITIAL_STATES: tuple[str, ...] = ("rest", "random_offset")
 
 
-def _check(ok: bool, field: str, value: Any, allowed: str) -> None:
-    if not ok:
-        raise ConfigError(f"EnvConfig.{field} = {value!r} is invalid: allowed {allowed}")
+_check = checker("EnvConfig")
 
 
 def compute_once(x: jax.Array) -> jax.Array:
@@ -123,12 +122,10 @@ class EnvConfig:
         for name in ("dt", "reward_scale", "action_noise_std", "initial_position_range",
                      "initial_velocity_range"):
             value = getattr(self, name)
-            _check(isinstance(value, (int, float)) and not isinstance(value, bool)
-                   and math.isfinite(value), name, value, "a finite number")
+            _check(is_finite_number(value), name, value, "a finite number")
             object.__setattr__(self, name, float(value))
         _check(self.dt > 0, "dt", self.dt, "dt > 0 (seconds)")
-        _check(isinstance(self.episode_steps, int) and not isinstance(self.episode_steps, bool)
-               and self.episode_steps >= 1, "episode_steps", self.episode_steps, "an integer >= 1")
+        _check(is_integer(self.episode_steps, 1), "episode_steps", self.episode_steps, "an integer >= 1")
         _check(self.reward_scale > 0, "reward_scale", self.reward_scale, "reward_scale > 0")
         _check(self.action_noise_std >= 0, "action_noise_std", self.action_noise_std, ">= 0")
         _check(self.integrator in INTEGRATORS, "integrator", self.integrator, f"one of {INTEGRATORS}")
@@ -171,11 +168,28 @@ class EnvConfig:
 
     def replace(self, **overrides: Any) -> "EnvConfig":
         """A copy with ``overrides``; an unknown field name is an error listing the known ones."""
-        fields = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(overrides) - fields)
-        if unknown:
-            raise ConfigError(f"unknown EnvConfig field(s) {unknown}; known fields: {sorted(fields)}")
+        check_known_fields("EnvConfig", EnvConfig, overrides)
         return dataclasses.replace(self, **overrides)
+
+    def to_dict(self) -> dict:
+        """The fields as JSON data: tuples as lists, ``trajectory_params`` as a mapping (the form
+        stored in every config and result file)."""
+        d = dataclasses.asdict(self)
+        d["trajectory_params"] = dict(self.trajectory_params)
+        return {k: _lists(v) for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "EnvConfig":
+        """The config of a :meth:`to_dict` output: a field it lacks (written before the field
+        existed) takes its default; an unknown field or a bad value is a ``ConfigError`` naming it."""
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"an EnvConfig dict is expected, got {type(d).__name__}")
+        check_known_fields("EnvConfig", cls, d)
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+def _lists(value: Any) -> Any:
+    return [_lists(v) for v in value] if isinstance(value, (tuple, list)) else value
 
 
 DISTURBANCE_FIELDS: tuple[str, ...] = (
