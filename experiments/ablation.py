@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 import tyro
 
-from uavjax import control, evaluation, experts, limit
+from uavjax import algorithms, control, evaluation, experts, limit
 from uavjax.config import TrainConfig
 from uavjax.envs import EnvConfig, UAVTrackingEnv
 from uavjax.io import atomic_write, write_json
@@ -227,6 +227,34 @@ def markdown(results: dict, args: Args) -> str:
                          + f" | {max(m['clean']):.4f} | {better} |")
     lines.append(f"| — | optimal-control limit | {results['limit_clean']:.4f} | | | | |")
     return "\n".join(lines)
+
+
+
+def section(data: dict) -> str:
+    """The report section of the ablation study, from its ``ablation.json``."""
+    args = args_from_dict(data["args"]) if "args" in data else Args()
+    config = data.get("train_config", {})
+    episodes = config.get("episodes", args.episodes)
+    noise_episodes = data.get("args", {}).get("noise_episodes", NOISE_EPISODES)
+    return "\n".join([
+        "## Extra study: does the online phase improve on its expert? (issue 7 ablation)",
+        "",
+        f"For each expert ({'; '.join(f'`{e}`, {EXPERTS.get(e, e)}' for e in args.experts)}), "
+        f"{args.expert_episodes} DAgger-style expert episodes (half from random starts, half from rest) "
+        f"are cloned into {algorithms.label(args.algorithm)} on {args.seeds} seed(s) "
+        f"({config.get('bc_steps', '?')} behaviour-cloning updates), then trained as "
+        + ", ".join(f"`{m}` ({METHOD_DESCRIPTIONS.get(m, m).format(episodes=episodes)})" for m in args.methods)
+        + ". Every policy is scored deterministically on the spiral (dt 0.1, 200 steps), under "
+        f"the paper's action noise σ = 0.5 (mean over {noise_episodes} noise episodes) and at dt 0.05 "
+        "(400 steps), beside the expert (with the gains for each condition's dt, and as cloned, with "
+        "the dt 0.1 gains) and the optimal-control limit. Overall position MAE (m), mean ± standard "
+        "deviation over seeds (ddof 0); the last columns give the worst seed and how many seeds ended "
+        "better than their own BC start (same seed, dataset and pre-training). Rendered from "
+        "`ablation/ablation.json`.",
+        "",
+        markdown(data, args),
+        "",
+    ])
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ on references it never saw. ``python -m experiments.general_tracker [--out runs/
    and labelled with the controller's clean actions (DAgger-style). Saved as ``OUT/expert/expert.npz``.
 2. Training: :func:`uavjax.runner.run_training` of ``td3_lstm_bc`` on :data:`TRAIN_ENV` (behaviour
    cloning, then the TD3+BC-regularised online phase), ``OUT/td3_lstm_bc/seed_<i>/``.
-3. Evaluation (:func:`experiments.matrix.evaluate_matrix`, no disturbance, from rest, dt 0.1, 200
+3. Evaluation (:func:`uavjax.suite.evaluate_matrix`, no disturbance, from rest, dt 0.1, 200
    steps): every family's ``test``, ``validation`` and ``default`` reference
    (:data:`uavjax.envs.reference_distribution.EVALUATION_REFERENCES`), the policy (mean ± std over
    seeds) beside the observation-only PD, the oracle PD and the optimal-control limit. The
@@ -226,15 +226,35 @@ def render(data: dict) -> str:
     return summary(data) + "\n\n" + results(data)
 
 
+def section(data: dict) -> str:
+    """The report section of the general-tracker study, from its ``general_tracker.json``."""
+    return "\n".join([
+        "## Extra study: a general tracker (issue 5)",
+        "",
+        "One TD3-LSTM-BC policy trained on a distribution of references and random starts (the "
+        "`mixture` family, held-out parameter intervals left out) instead of the paper's single "
+        "spiral, then scored on references it never saw: each family's `test` reference (fixed "
+        "before any evaluation, never tuned on; the acceptance is judged there), its `validation` "
+        "one (the training settings were tuned on these) and its default. The ratio is the policy's "
+        "overall position MAE over the observation-only PD controller's (its expert), accepted at ≤ "
+        f"{data['args']['tolerance']:g}×; the oracle PD and the optimal-control limit are beside it. "
+        "Rendered from `general_tracker/general_tracker.json` (the study's arguments are under "
+        "`args` there). "
+        + summary(data),
+        "",
+        results(data),
+    ])
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
 
-    from experiments import matrix
+    from uavjax import suite
     from uavjax.config import TrainConfig
 
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     out = args.out
-    names = [n for n, _, _ in matrix.references()]
+    names = [n for n, _, _ in suite.references()]
     if args.references is None:
         names = [n for kind in ("test", "validation", "default") for n in names if n.endswith("/" + kind)]
     else:
@@ -248,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
                          lstm_size=args.lstm_size, actor_hidden=tuple(args.actor_hidden),
                          chunk_rounds=max(1, min(4, args.episodes // 32)))
     if args.evaluate_only:
-        policies = matrix.discover_policies(out, ["td3_lstm_bc"])
+        policies = suite.discover_policies(out, ["td3_lstm_bc"])
         problem = _saved_policies_problem(policies.get("td3_lstm_bc", []), config, args.seeds)
         timing_path = out / "training_time.json"
         if problem is None and not timing_path.exists():
@@ -273,9 +293,9 @@ def main(argv: list[str] | None = None) -> int:
         timing = _training_time(out, result)
         seeds = list(result.seeds)
         this_call = f"this call {wall:.0f} s"
-        policies = matrix.discover_policies(out, ["td3_lstm_bc"])
+        policies = suite.discover_policies(out, ["td3_lstm_bc"])
 
-    res = matrix.evaluate_matrix(policies, TRAIN_ENV, reference_names=names, disturbance_names=["none"],
+    res = suite.evaluate_matrix(policies, TRAIN_ENV, reference_names=names, disturbance_names=["none"],
                                  log=log)
     lines = acceptance(res, tolerance=args.tolerance)
     judged = [line for line in lines if line["set"] == ACCEPTANCE_SET]

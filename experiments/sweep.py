@@ -63,9 +63,10 @@ from typing import Annotated, Any, Literal, Optional
 
 import tyro
 
-from experiments.evaluate import (ALGORITHM_ORDER, LABELS, EnvOverrides, Condition,
-                                  evaluate_condition, fmt, load_episodes, normal_condition,
-                                  paper_conditions)
+from experiments.evaluate import EnvOverrides
+from uavjax import algorithms, report
+from uavjax.report import fmt
+from uavjax.suite import Condition, evaluate_condition, load_episodes, normal_condition, paper_conditions
 from experiments.cli import one_line, parse_trajectory_params
 from uavjax.config import ALGORITHMS, ConfigError, TrainConfig
 from uavjax.envs.uav_env import EnvConfig
@@ -243,16 +244,16 @@ class Plan:
 def make_plan(options: Options, argv: list[str] | None = None) -> Plan:
     preset = PRESETS[options.preset]
     notes: list[str] = []
-    algorithms = tuple(a for a in ALGORITHM_ORDER if a in (options.algorithms or PIPELINE_ORDER))
+    reported = algorithms.ordered(options.algorithms or PIPELINE_ORDER)
     seeds = options.seeds if options.seeds is not None else preset.seeds
     if seeds < 1:
         raise UsageError(f"--seeds = {seeds} is invalid: allowed an integer >= 1")
     expert_spec = options.expert or preset.expert
-    uses_bc = any(a.endswith("_bc") for a in algorithms)
+    uses_bc = any(a.endswith("_bc") for a in reported)
     if uses_bc and expert_spec not in ("pd", "trained") and not Path(expert_spec).is_file():
         raise UsageError(f"--expert {expert_spec!r}: no such file (use 'pd', 'trained' or the path of a "
                          "dataset saved by uavjax.experts.save)")
-    trained = set(algorithms)
+    trained = set(reported)
     if uses_bc and expert_spec == "trained":
         extra = [a for a in EXPERT_SOURCES if a not in trained]
         if extra:
@@ -313,7 +314,7 @@ def make_plan(options: Options, argv: list[str] | None = None) -> Plan:
     command = "python -m experiments.sweep" + ("" if not argv else " " + shlex.join(argv))
     names = options.studies if options.studies is not None else preset.studies
     studies = {name: study_args(name, preset.study_sizes.get(name, {})) for name in dict.fromkeys(names)}
-    return Plan(name=out.name, preset=options.preset, out=out, algorithms=algorithms,
+    return Plan(name=out.name, preset=options.preset, out=out, algorithms=reported,
                 trained=trained_order, seeds=tuple(range(seeds)), configs=configs, train_env=train_env,
                 expert=expert, conditions=conditions, notes=notes, command=command, studies=studies)
 
@@ -403,7 +404,7 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
     digest = json_digest(inputs)
     marker_path = _train_marker(plan, alg)
     marker = read_json(marker_path) if resume else None
-    what = (f"train {LABELS[alg]}: {len(plan.seeds)} seed(s) x {config.episodes} episodes "
+    what = (f"train {algorithms.label(alg)}: {len(plan.seeds)} seed(s) x {config.episodes} episodes "
             f"({config.rounds} rounds of {config.num_envs} envs"
             + (f", after {config.bc_steps} behaviour-cloning steps" if config.uses_bc else "") + ")")
     same = marker is not None and _same(
@@ -429,7 +430,7 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
               "checkpoint_seconds": result.checkpoint_seconds, "wall_seconds": time.perf_counter() - t,
               "resumed_from_chunk": result.resumed_from, "expert_sha256": expert_sha}
     write_json(marker_path, marker)
-    stages.info(f"{LABELS[alg]}: training-task position MAE per seed "
+    stages.info(f"{algorithms.label(alg)}: training-task position MAE per seed "
                 + ", ".join(fmt(v) for v in maes) + f" (mean {fmt(float(np.mean(maes)))}); "
                 f"wall {marker['wall_seconds']:.0f} s")
     return marker
@@ -564,8 +565,6 @@ def _training_summary(plan: Plan, markers: dict[str, dict]) -> dict:
 
 def report_stage(plan: Plan, markers: dict, expert_meta: dict | None, cond_results: dict,
                  resume: bool, figures: bool, stages: Stages) -> dict:
-    from experiments import report
-
     digest = json_digest({"config": plan.config_dict(),
                       "training": {a: markers[a]["digest"] for a in plan.algorithms},
                       "expert": (expert_meta or {}).get("sha256"),
@@ -677,13 +676,22 @@ def study_stage(plan: Plan, name: str, resume: bool, stages: Stages) -> dict:
     return json.loads(output.read_text())
 
 
+def study_section(name: str, data: dict) -> str:
+    """The report section of study ``name`` from its loaded result JSON."""
+    if name == "general_tracker":
+        from experiments import general_tracker
+
+        return general_tracker.section(data)
+    from experiments import ablation
+
+    return ablation.section(data)
+
+
 def studies_report_stage(plan: Plan, metrics: dict, results: dict[str, dict], stages: Stages) -> None:
     """``report.md`` as the paper's report followed by one section per study of this plan (rendered
     from the studies' JSON). Written only when it differs, so a rerun touches nothing."""
-    from experiments import report
-
     path = plan.out / "report.md"
-    text = report.render_report(metrics, results)
+    text = report.render_report(metrics, [study_section(name, data) for name, data in results.items()])
     old = path.read_text() if path.exists() else None
     what = f"report.md: sections of {', '.join(results)}" if results else None
     if old == text:
@@ -721,7 +729,7 @@ def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures
     stages = Stages(len(plan.trained) + (1 if bc else 0) + len(plan.conditions) + 1
                     + (len(plan.studies) + 1 if plan.studies else 0))
     print(f"sweep '{plan.name}' (preset {plan.preset}) in {plan.out}: "
-          + ", ".join(f"{LABELS[a]} {plan.configs[a].episodes} ep" for a in plan.trained)
+          + ", ".join(f"{algorithms.label(a)} {plan.configs[a].episodes} ep" for a in plan.trained)
           + f", {len(plan.seeds)} seed(s)"
           + (f"; then the studies {', '.join(plan.studies)}" if plan.studies else ""), flush=True)
     for note in plan.notes:
@@ -748,8 +756,6 @@ def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures
     metrics = report_stage(plan, markers, expert_meta, cond_results, resume, figures, stages)
     studies = {name: study_stage(plan, name, resume, stages) for name in plan.studies}
     studies_report_stage(plan, metrics, studies, stages)
-    from experiments import report
-
     print(report.summary_table(metrics), flush=True)
     print(f"sweep '{plan.name}' done in {time.perf_counter() - t0:.0f} s: {plan.out / 'report.md'}",
           flush=True)

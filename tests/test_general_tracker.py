@@ -3,15 +3,17 @@ refusing to run without the saved policies (no training here; the training itsel
 reproducible command)."""
 from __future__ import annotations
 
-from experiments import general_tracker, matrix
+from experiments import general_tracker
+from uavjax import suite
+from uavjax.suite.matrix import cell
 
 
 def _cell(values):
-    return {"position_mae": matrix._cell(__import__("numpy").asarray(values))}
+    return {"position_mae": cell(values)}
 
 
 def test_acceptance_ratios_held_out_flags_and_table():
-    refs = matrix.references(["spiral/default", "random_smooth/default", "helix/test"])
+    refs = suite.references(["spiral/default", "random_smooth/default", "helix/test"])
     result = {"references": [{"name": n, "family": f, "params": p} for n, f, p in refs],
               "cells": {"td3_lstm_bc": {}, "pd_observation": {}, "pd_oracle": {}, "limit": {}}}
     policy = {"spiral/default": [0.05, 0.07], "random_smooth/default": [0.08, 0.08],

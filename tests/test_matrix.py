@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from experiments import matrix
-from uavjax import control
+from uavjax import control, suite
 from uavjax.agents.td3 import make_agent
 from uavjax.config import TrainConfig
 from uavjax.envs import EnvConfig
@@ -75,7 +75,7 @@ def test_cells_agree_with_direct_evaluations(run_dir, result):
     got = cells["td3"]["spiral/default"]["none"]["position_mae"]["per_seed"][1]
     assert got == pytest.approx(direct["position"]["mae"]["overall"], rel=1e-5)
     # The limit row is the optimal-control limit of the plain reference.
-    held = dict(matrix.references(["waypoints/test"])[0][2])
+    held = dict(suite.references(["waypoints/test"])[0][2])
     task = env.replace(trajectory="waypoints", trajectory_params=tuple(held.items()))
     l1 = optimal_control_limit(task, objective="l1").metrics["position"]["mae"]["overall"]
     assert cells["limit"]["waypoints/test"]["action_noise"]["position_mae"]["mean"] == pytest.approx(l1)
@@ -92,4 +92,4 @@ def test_cli_errors(tmp_path):
     assert evaluate.main(["--matrix", "--run", str(tmp_path / "missing")]) == 2   # the hook
     assert matrix.main(["--run", str(tmp_path)]) == 2                    # no policies
     with pytest.raises(ValueError, match="unknown reference"):
-        matrix.references(["spiral/nope"])
+        suite.references(["spiral/nope"])

@@ -52,7 +52,7 @@ def _snapshot(root: Path) -> dict[str, float]:
 
 # -- outputs --------------------------------------------------------------------------------------
 def test_every_output_exists(sweep_dir):
-    from experiments.report import FIGURES
+    from uavjax.report import FIGURES
 
     config = json.loads((sweep_dir / "config.json").read_text())
     assert config["preset"] == "smoke" and config["algorithms"] == list(
@@ -116,8 +116,7 @@ def _float_leaves(obj, out):
 
 
 def test_report_numbers_are_those_of_metrics_json(sweep_dir):
-    from experiments.evaluate import fmt
-    from experiments.report import render_report
+    from uavjax.report import fmt, render_report
 
     text = (sweep_dir / "report.md").read_text()
     metrics = json.loads((sweep_dir / "metrics.json").read_text())
@@ -192,7 +191,7 @@ def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_p
     import numpy as np
 
     from experiments import ablation, general_tracker, sweep
-    from experiments.report import render_report
+    from uavjax.report import render_report
 
     out = tmp_path / "smoke"
     shutil.copytree(sweep_dir, out)
@@ -222,7 +221,7 @@ def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_p
     text = (out / "report.md").read_text()
     metrics = json.loads((out / "metrics.json").read_text())
     assert text.startswith(render_report(metrics))
-    assert text == render_report(metrics, {"general_tracker": gt, "ablation": ab})
+    assert text == render_report(metrics, [general_tracker.section(gt), ablation.section(ab)])
     gt_title = "## Extra study: a general tracker (issue 5)"
     ab_title = "## Extra study: does the online phase improve on its expert? (issue 7 ablation)"
     assert text.count(gt_title) == 1 and text.count(ab_title) == 1

@@ -245,8 +245,9 @@ def evaluate_policy(
     The episodes run on a fresh ``UAVTrackingEnv(config)`` (an env passed in contributes only its
     ``config``; wrappers are not used).
 
-    Runs ``num_episodes`` episodes (keys split from ``seed``; they differ only where the config is
-    random: noise, random starts) in one compiled program and returns the metrics of
+    Runs ``num_episodes`` episodes, keyed ``PRNGKey(seed) … PRNGKey(seed + num_episodes - 1)`` (the
+    one key convention of :func:`uavjax.evaluation.episode_keys`; they differ only where the config
+    is random: noise, random starts), in one compiled program and returns the metrics of
     :func:`uavjax.evaluation.episode_metrics` averaged over the episodes, as Python floats, in the
     layout of :func:`uavjax.metrics.tracking_metrics` plus ``"return"``.
     """
@@ -254,11 +255,11 @@ def evaluate_policy(
     if overrides:
         config = config.replace(**overrides)
     env = UAVTrackingEnv(config)
-    keys = jax.random.split(jax.random.PRNGKey(seed), num_episodes)
+    keys = evaluation.episode_keys(range(seed, seed + num_episodes))
 
     @jax.jit
     def run(keys):
-        episodes = jax.vmap(lambda k: evaluation.rollout(env, init, apply, k))(keys)
-        return jax.tree.map(lambda m: jnp.mean(m, axis=0), evaluation.episode_metrics(episodes))
+        _, metrics = evaluation.evaluate_episodes(env, lambda _: (init, apply), None, keys)
+        return jax.tree.map(lambda m: jnp.mean(m, axis=0), metrics)
 
     return metrics_lib.to_floats(run(keys))

@@ -1,7 +1,13 @@
-"""Deterministic episodes of a policy, compiled as one ``lax.scan``, and their SPEC §4 metrics."""
+"""Episodes of a policy, compiled as one ``lax.scan``, and their SPEC §4 metrics.
+
+The one key convention of every evaluation in this project: episode ``j`` of a condition runs from
+``env.reset(PRNGKey(seeds[j]))`` (:func:`episode_keys`); the key draws the start (for random starts)
+and every noise of the episode. :func:`evaluate_episodes` runs one policy on a batch of such keys;
+callers ``jax.vmap`` it over policies (stacked parameters) or references.
+"""
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -59,3 +65,22 @@ def episode_metrics(episode: Episode) -> dict:
                                        episode.target_position, episode.target_velocity)
     out["return"] = jnp.sum(episode.reward, axis=-1)
     return out
+
+
+def episode_keys(seeds: Sequence[int]) -> jax.Array:
+    """``[E, 2]`` keys: ``PRNGKey(s)`` for each noise seed ``s`` (the one key convention)."""
+    return jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+
+
+def evaluate_episodes(env: Env, policy: Callable[[Any], tuple[PolicyInit, PolicyApply]], params: Any,
+                      keys: jax.Array) -> tuple[Episode, dict]:
+    """One episode of ``policy(params)`` per key ``[E, 2]``: the :class:`Episode` records and their
+    :func:`episode_metrics`, each with a leading axis ``E``; pure and jittable (``policy`` maps
+    parameters to an ``(init, apply)`` pair, e.g. ``Policy.functional``; ``params`` may be traced)."""
+
+    def one(key):
+        init, apply = policy(params)
+        episode = rollout(env, init, apply, key)
+        return episode, episode_metrics(episode)
+
+    return jax.vmap(one)(keys)

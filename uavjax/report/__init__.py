@@ -1,0 +1,13 @@
+"""Tables and figures from the metrics dicts of :mod:`uavjax.suite`: the sweep's ``report.md``
+(:func:`render_report`, driven by the block list :data:`REPORT`), the figures
+(:func:`sweep_figures`, driven by :data:`SWEEP_FIGURES`), one condition's tables
+(:func:`condition_tables`) and the evaluation matrix as Markdown and CSV."""
+from uavjax.report.document import REPORT, render_report
+from uavjax.report.figures import FIGURES, SWEEP_FIGURES, condition_figures, sweep_figures
+from uavjax.report.matrix import matrix_csv, matrix_markdown
+from uavjax.report.tables import (cell, condition_tables, fmt, legend_note, load_paper_tables, row_order,
+                                  summary_table, table_compare, table_single, training_table)
+
+__all__ = ["FIGURES", "REPORT", "SWEEP_FIGURES", "cell", "condition_figures", "condition_tables", "fmt",
+           "legend_note", "load_paper_tables", "matrix_csv", "matrix_markdown", "render_report", "row_order",
+           "summary_table", "sweep_figures", "table_compare", "table_single", "training_table"]
