@@ -120,8 +120,8 @@ def args_from_dict(d: dict) -> Args:
 
 
 def expert_policy(name: str, env_config: EnvConfig):
-    gains = control.linear_pd_gains(env_config.dt) if name == "pd_linear" else None
-    return control.pd_controller(env_config, "observation", gains)
+    return experts.pd_expert(env_config, control.linear_pd_gains(env_config.dt) if name == "pd_linear"
+                             else None)[1:]
 
 
 def policy_mae(init, apply, condition: str, noise_episodes: int = NOISE_EPISODES) -> jax.Array:
@@ -144,15 +144,10 @@ def actor_metrics(trainer, actor_params, noise_episodes: int = NOISE_EPISODES) -
 
 
 def collect_expert(name: str, config: TrainConfig, episodes: int = 64) -> experts.ExpertDataset:
-    init, apply = expert_policy(name, config.env)
-    random_env = UAVTrackingEnv(config.env.replace(initial_state="random_offset"))
-    rest_env = UAVTrackingEnv(config.env)
-    a = experts.collect(random_env, init, apply, jax.random.PRNGKey(1), episodes // 2,
-                        execution_noise_std=0.5)
-    b = experts.collect(rest_env, init, apply, jax.random.PRNGKey(2), episodes - episodes // 2,
-                        execution_noise_std=0.5)
-    return experts.ExpertDataset(jnp.concatenate([a.observations, b.observations]),
-                                 jnp.concatenate([a.actions, b.actions]), {"source": name})
+    """The expert ``name``'s dataset on the training task (:func:`uavjax.experts.build`)."""
+    gains = control.linear_pd_gains(config.env.dt) if name == "pd_linear" else None
+    return experts.build(config.env, [experts.pd_expert(config.env, gains, name)], episodes,
+                         metadata={"source": name})
 
 
 def main(args: Args) -> None:

@@ -78,19 +78,14 @@ def chunk_counts(config, chunk: int) -> dict[str, int]:
 
 
 def expert_for(config, num_episodes: int = 16, seed: int = 0):
-    """A small expert dataset for BC agents (PD controller, observation-only), else the placeholder."""
-    import jax
-
+    """A small expert dataset for BC agents (:func:`uavjax.experts.build` of the observation-only PD
+    controller), else the placeholder."""
     from uavjax import experts
 
     if not config.uses_bc:
         return experts.placeholder()
-    from uavjax.control import pd_controller
-    from uavjax.envs.uav_env import UAVTrackingEnv
-
-    init, apply = pd_controller(config.env, "observation")
-    return experts.collect(UAVTrackingEnv(config.env), init, apply, jax.random.PRNGKey(seed),
-                           num_episodes, execution_noise_std=0.5, metadata={"source": "pd_observation"})
+    return experts.build(config.env, [experts.pd_expert(config.env)], num_episodes, seed=seed,
+                         metadata={"source": "pd_observation"})
 
 
 # -- the measurements -----------------------------------------------------------------------------

@@ -43,44 +43,21 @@ TRAIN_ENV = EnvConfig(trajectory="mixture", reference_distribution="train", init
 
 
 def collect_expert(out: Path, episodes: int, noise: float, seed: int, log=print):
-    """The PD expert dataset on :data:`TRAIN_ENV` (reused from ``out/expert/expert.npz`` if it was
-    collected with the same settings)."""
-    import jax
-    import jax.numpy as jnp
-
-    from uavjax import control, experts
-    from uavjax.envs.uav_env import UAVTrackingEnv
-    from uavjax.experts import ExpertDataset
+    """The PD expert dataset on :data:`TRAIN_ENV` (:func:`uavjax.experts.build`; reused from
+    ``out/expert/expert.npz`` if it was collected with the same settings)."""
+    from uavjax import experts
 
     path = out / "expert" / "expert.npz"
     wanted = {"source": "pd_controller(mode='observation')", "reference_distribution": "train",
               "episodes": episodes, "execution_noise_std": noise, "seed": seed,
               "env": TRAIN_ENV.to_dict()}
-    if path.exists():
-        try:
-            dataset = experts.load(path)
-            if all(dataset.metadata.get(k) == v for k, v in wanted.items()):
-                log(f"[general] expert: reusing {path}")
-                return dataset
-        except ValueError:
-            pass
     t = time.perf_counter()
-    init, apply = control.pd_controller(TRAIN_ENV.evaluation_config(), "observation")
-    parts = []
-    for i, start in enumerate(("rest", "random_offset")):
-        n = episodes // 2 + (episodes % 2 if i == 0 else 0)
-        env = UAVTrackingEnv(TRAIN_ENV.replace(initial_state=start))
-        parts.append(experts.collect(env, init, apply, jax.random.PRNGKey(seed * 1000 + i), n,
-                                     execution_noise_std=noise))
-    dataset = ExpertDataset(jnp.concatenate([p.observations for p in parts]),
-                            jnp.concatenate([p.actions for p in parts]),
-                            {**wanted, "description": f"observation-only PD on the training distribution: "
-                             f"{episodes} episodes (half from rest, half from random starts), executed "
-                             f"with noise σ {noise:g} m/s², clean labels"})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    experts.save(dataset, path)
-    log(f"[general] expert: {episodes} episodes in {time.perf_counter() - t:.1f} s -> {path}")
-    return experts.load(path)
+    dataset, reused = experts.load_or_build(path, wanted, lambda: experts.build(
+        TRAIN_ENV, [experts.pd_expert(TRAIN_ENV)], episodes, execution_noise_std=noise, seed=seed,
+        description="the observation-only PD controller on the training distribution"))
+    log(f"[general] expert: reusing {path}" if reused else
+        f"[general] expert: {episodes} episodes in {time.perf_counter() - t:.1f} s -> {path}")
+    return dataset
 
 
 def _training_time(out: Path, result) -> dict:

@@ -448,28 +448,10 @@ def _expert_policies(plan: Plan, markers: dict[str, dict], which: str) -> list[t
     return out
 
 
-def _expert_matches(meta: dict, wanted: dict) -> bool:
-    for key, value in wanted.items():
-        got = meta.get(key)
-        if key == "sweep_env":
-            try:
-                got = EnvConfig.from_dict(got).to_dict()
-            except (TypeError, ValueError, AttributeError):
-                return False
-        if _jsonable(got) != _jsonable(value):
-            return False
-    return True
-
-
 def expert_stage(plan: Plan, markers: dict[str, dict], resume: bool, stages: Stages):
-    """The BC expert dataset (collected or reused), saved as ``DIR/expert/expert.npz``."""
-    import jax
-    import jax.numpy as jnp
-
-    from uavjax import control, experts
-    from uavjax.envs.uav_env import UAVTrackingEnv
-    from uavjax.experts import ExpertDataset
-    from uavjax.policy import load_policy
+    """The BC expert dataset (built by :func:`uavjax.experts.build`, or reused when its metadata
+    matches), saved as ``DIR/expert/expert.npz``."""
+    from uavjax import experts
 
     spec = plan.expert
     path = plan.out / "expert" / "expert.npz"
@@ -478,69 +460,38 @@ def expert_stage(plan: Plan, markers: dict[str, dict], resume: bool, stages: Sta
     else:
         sources = (["pd_controller(mode='observation')"] if spec["spec"] == "pd" else
                    [f"{alg}/seed_{s}" for alg, s in _expert_policies(plan, markers, spec["policies"])])
-        policy_digests = {}
-        if spec["spec"] == "trained":
-            for src in sources:
-                policy_digests[src] = file_digest(plan.out / src / "policy" / "policy.json")
+        policy_digests = {src: file_digest(plan.out / src / "policy" / "policy.json")
+                          for src in sources if spec["spec"] == "trained"}
         wanted = {"sweep_source": spec["spec"], "sweep_sources": sources,
                   "sweep_policy_digests": policy_digests, "sweep_env": plan.train_env.to_dict(),
                   "sweep_episodes": spec["episodes"], "sweep_seed": spec["seed"],
                   "sweep_execution_noise_std": spec["execution_noise_std"]}
-    if resume and path.exists():
-        try:
-            dataset = experts.load(path)
-            if _expert_matches(dataset.metadata, wanted):
-                stages.start(f"expert dataset: {dataset.metadata.get('description', spec)} — done already, "
-                             f"reusing {path}")
-                return dataset
-        except ValueError:
-            pass
+    dataset = experts.find(path, wanted) if resume else None
+    if dataset is not None:
+        stages.start(f"expert dataset: {dataset.metadata.get('description', spec)} — done already, "
+                     f"reusing {path}")
+        return dataset
     if spec["spec"] == "file":
         stages.start(f"expert dataset: loading {spec['path']}")
         dataset = experts.load(spec["path"])
         description = (f"the dataset {spec['path']} ({dataset.num_episodes} episodes, "
                        f"metadata {json.dumps(dataset.metadata)[:200]})")
-        dataset = ExpertDataset(dataset.observations, dataset.actions,
-                                {**dataset.metadata, **wanted, "description": description})
+        dataset = experts.ExpertDataset(dataset.observations, dataset.actions,
+                                        {**dataset.metadata, **wanted, "description": description})
+        dataset, _ = experts.load_or_build(path, wanted, lambda: dataset, reuse=False)
     else:
         n, noise = spec["episodes"], spec["execution_noise_std"]
         if spec["spec"] == "pd":
-            experts_fns = [("PD (observation-only)", *control.pd_controller(plan.train_env, "observation"))]
+            who, sources_ = "the observation-only PD controller", [experts.pd_expert(plan.train_env)]
         else:
-            experts_fns = []
-            for src in wanted["sweep_sources"]:
-                policy = load_policy(plan.out / src / "policy")
-                experts_fns.append((src, *policy.functional()))
-        blocks = [(name, init, apply, start) for name, init, apply in experts_fns
-                  for start in ("rest", "random_offset")]
-        counts = [n // len(blocks) + (1 if i < n % len(blocks) else 0) for i in range(len(blocks))]
-        description = (f"{'the observation-only PD controller' if spec['spec'] == 'pd' else 'the trained policies ' + ', '.join(wanted['sweep_sources'])}: "
-                       f"{n} episodes ({sum(c for c, b in zip(counts, blocks) if b[3] == 'rest')} from rest, "
-                       f"{sum(c for c, b in zip(counts, blocks) if b[3] != 'rest')} from random starts), "
-                       f"executed with Gaussian noise σ = {noise:g} m/s², labelled with the expert's clean "
-                       "actions (DAgger-style)")
-        stages.start(f"expert dataset: {description}")
-        obs, actions = [], []
-        env_base = plan.train_env.replace(action_noise_std=0.0)
-        for i, ((name, init, apply, start), count) in enumerate(zip(blocks, counts)):
-            if count == 0:
-                continue
-            env = UAVTrackingEnv(env_base.replace(initial_state=start))
-            d = experts.collect(env, init, apply, jax.random.PRNGKey(spec["seed"] * 1000 + i), count,
-                                execution_noise_std=noise)
-            obs.append(d.observations)
-            actions.append(d.actions)
-        dataset = ExpertDataset(jnp.concatenate(obs), jnp.concatenate(actions),
-                                {**wanted, "description": description,
-                                 "env": env_base.to_dict(), "num_episodes": n,
-                                 "execution_noise_std": noise,
-                                 "starts": {"rest": sum(c for c, b in zip(counts, blocks) if b[3] == "rest"),
-                                            "random_offset": sum(c for c, b in zip(counts, blocks)
-                                                                 if b[3] != "rest")}})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    experts.save(dataset, path)
+            who = "the trained policies " + ", ".join(wanted["sweep_sources"])
+            sources_ = [experts.from_policy(plan.out / src / "policy", src) for src in wanted["sweep_sources"]]
+        stages.start(f"expert dataset: {experts.describe(who, n, len(sources_), noise)}")
+        dataset, _ = experts.load_or_build(path, wanted, lambda: experts.build(
+            plan.train_env, sources_, n, execution_noise_std=noise, seed=spec["seed"], description=who,
+            metadata=wanted), reuse=False)
     stages.info(f"saved {dataset.num_episodes} episodes x {dataset.observations.shape[1]} steps to {path}")
-    return experts.load(path)
+    return dataset
 
 
 def _training_summary(plan: Plan, markers: dict[str, dict]) -> dict:

@@ -6,10 +6,11 @@ checkpoints and the expert dataset go under ``--out`` (see :mod:`uavjax.runner`)
 continues from its latest checkpoint when started again with the same flags.
 
 Behaviour-cloning agents (``td3_bc``, ``td3_lstm_bc``) need expert data: ``--expert pd`` (the default for
-them) collects it with the observation-only PD controller (:func:`uavjax.control.pd_controller`),
-executing its actions with Gaussian noise of std ``--expert-noise`` and labelling each state with the
-controller's clean action (DAgger-style), and saves it as ``DIR/expert_pd.npz``; ``--expert PATH``
-loads a dataset saved by :func:`uavjax.experts.save`.
+them) collects it with the observation-only PD controller (:func:`uavjax.experts.build`: half the
+episodes from rest, half from random starts, its actions executed with Gaussian noise of std
+``--expert-noise``, each state labelled with the controller's clean action, DAgger-style), and saves
+it as ``DIR/expert_pd.npz`` (reused by a later run with the same settings); ``--expert PATH`` loads a
+dataset saved by :func:`uavjax.experts.save`.
 
 An ``--out`` that holds a run of another config (or other seeds, or other expert data) is refused,
 naming the differing fields, unless ``--overwrite`` is given; ``--no-resume`` starts this same run over.
@@ -143,30 +144,16 @@ def build_config(options: Options) -> TrainConfig:
 
 
 def make_pd_expert(config: TrainConfig, out: Path, episodes: int, noise: float, seed: int):
-    """Collect (or reuse, if the same settings made it) ``out/expert_pd.npz`` with the PD controller."""
-    import jax
-
-    from uavjax import control, experts
-    from uavjax.envs.uav_env import UAVTrackingEnv
+    """``out/expert_pd.npz``: the observation-only PD controller on the training task
+    (:func:`uavjax.experts.build`), reused if the same settings made it."""
+    from uavjax import experts
 
     path = out / EXPERT_FILE
-    env = UAVTrackingEnv(config.env)
-    wanted = {"source": "pd_controller(mode='observation')", "seed": seed}
-    if path.exists():
-        try:
-            dataset = experts.load(path)
-            meta = dataset.metadata
-            if (meta.get("env") == env.config.to_dict() and meta.get("num_episodes") == episodes
-                    and meta.get("execution_noise_std") == noise
-                    and all(meta.get(k) == v for k, v in wanted.items())):
-                return dataset, path
-        except ValueError:
-            pass  # damaged or foreign: collect again
-    init, apply = control.pd_controller(config.env, mode="observation")
-    dataset = experts.collect(env, init, apply, jax.random.PRNGKey(seed), episodes,
-                              execution_noise_std=noise, metadata=wanted)
-    out.mkdir(parents=True, exist_ok=True)
-    experts.save(dataset, path)
+    wanted = {"source": "pd_controller(mode='observation')", "seed": seed, "num_episodes": episodes,
+              "execution_noise_std": noise, "env": config.env.replace(action_noise_std=0.0).to_dict()}
+    dataset, _ = experts.load_or_build(path, wanted, lambda: experts.build(
+        config.env, [experts.pd_expert(config.env)], episodes, execution_noise_std=noise, seed=seed,
+        description="the observation-only PD controller"))
     return dataset, path
 
 

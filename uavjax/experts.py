@@ -7,11 +7,20 @@ the same rule as the replay buffer (SPEC §2: before the episode's start the fir
 Demonstrations are collected DAgger-style: the executed action is the expert's plus Gaussian noise
 (so the data cover the states a slightly wrong student will visit), and the label is the expert's own
 clean action in the state actually reached.
+
+:func:`build` is the one way datasets are made here (the sweep, the studies, ``experiments.train``,
+the benchmarks): any number of experts (a saved or in-memory :class:`~uavjax.policy.Policy`,
+:func:`from_policy`; the PD controller, :func:`pd_expert`), each from rest and from random starts in
+equal shares, block ``i`` of (expert, start) keyed ``PRNGKey(1000 · seed + i)``.
+:func:`load_or_build` reuses a saved dataset whose metadata matches the wanted settings
+(:func:`metadata_matches`, the one match rule) and builds and saves it otherwise.
 """
 from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +29,7 @@ from flax import struct
 
 from uavjax.agents.td3 import Demonstrations
 from uavjax.envs.dynamics import ACTION_BOUND
-from uavjax.envs.uav_env import UAVTrackingEnv
+from uavjax.envs.uav_env import EnvConfig, UAVTrackingEnv
 from uavjax.io import array_digest, atomic_write
 
 FORMAT_VERSION = 1
@@ -143,3 +152,125 @@ def placeholder(window: int = 1) -> ExpertDataset:
                          actions=jnp.zeros((1, 1, 6), jnp.float32), metadata={"source": "none"})
 
 
+
+
+# -- building ---------------------------------------------------------------------------------------
+Expert = tuple[str, Callable, Callable]
+"""``(name, init, apply)``: an expert in the functional policy form of :mod:`uavjax.evaluation`."""
+
+STARTS: tuple[str, ...] = ("rest", "random_offset")
+"""Where expert episodes start, in equal shares: from rest (the evaluation task's start) and from
+random offsets (the states a student that is slightly off visits)."""
+
+
+def pd_expert(env_config: EnvConfig, gains=None, name: str = "PD (observation-only)") -> Expert:
+    """The observation-only PD controller of :mod:`uavjax.control` (``gains``: its default deadbeat
+    gains, or e.g. :func:`~uavjax.control.linear_pd_gains`) as an expert."""
+    from uavjax import control
+
+    return (name, *control.pd_controller(env_config, "observation", gains))
+
+
+def from_policy(policy, name: str | None = None) -> Expert:
+    """A trained policy (a :class:`~uavjax.policy.Policy`, or the path of a saved one) as an expert."""
+    if not hasattr(policy, "functional"):
+        from uavjax.policy import load_policy
+
+        policy = load_policy(policy)
+    return (name or str(policy.path or policy.config.algorithm), *policy.functional())
+
+
+def episode_counts(num_episodes: int, num_sources: int) -> list[int]:
+    """Episodes per block (source, start) of :func:`build`, sources outer, :data:`STARTS` inner: as
+    even as possible, the first blocks taking the remainder."""
+    blocks = num_sources * len(STARTS)
+    return [num_episodes // blocks + (1 if i < num_episodes % blocks else 0) for i in range(blocks)]
+
+
+def describe(source: str, num_episodes: int, num_sources: int, execution_noise_std: float) -> str:
+    """The description :func:`build` stores for these settings (``source`` names the experts)."""
+    counts = episode_counts(num_episodes, num_sources)
+    from_rest = sum(counts[i] for i in range(0, len(counts), len(STARTS)))
+    return (f"{source}: {num_episodes} episodes ({from_rest} from rest, {num_episodes - from_rest} "
+            f"from random starts), executed with Gaussian noise σ = {execution_noise_std:g} m/s², "
+            "labelled with the expert's clean actions (DAgger-style)")
+
+
+def build(env_config: EnvConfig, sources: Sequence[Expert], num_episodes: int, *,
+          execution_noise_std: float = 0.5, seed: int = 0, description: str | None = None,
+          metadata: Mapping[str, Any] | None = None) -> ExpertDataset:
+    """``num_episodes`` DAgger-style episodes of the ``sources`` on the task ``env_config`` (its own
+    action noise off: the execution noise takes its place).
+
+    The episodes are split as evenly as possible over the blocks (source, start) for every source
+    and every start of :data:`STARTS` (the first blocks take the remainder); block ``i`` is collected
+    with :func:`collect` from ``PRNGKey(1000 · seed + i)``. ``description`` names the sources in the
+    metadata's description (default: their names). The metadata holds ``metadata``, the
+    ``description``, the collection ``env``, ``num_episodes``, ``execution_noise_std`` and ``starts``
+    (episodes per start).
+    """
+    if not sources:
+        raise ValueError("build needs at least one expert")
+    env_base = env_config.replace(action_noise_std=0.0)
+    blocks = [(source, start) for source in sources for start in STARTS]
+    counts = episode_counts(num_episodes, len(sources))
+    starts = {start: sum(c for c, (_, s) in zip(counts, blocks) if s == start) for start in STARTS}
+    obs, actions = [], []
+    for i, (((_, init, apply), start), count) in enumerate(zip(blocks, counts)):
+        if count == 0:
+            continue
+        env = UAVTrackingEnv(env_base.replace(initial_state=start))
+        part = collect(env, init, apply, jax.random.PRNGKey(seed * 1000 + i), count,
+                       execution_noise_std=execution_noise_std)
+        obs.append(part.observations)
+        actions.append(part.actions)
+    text = describe(description or ", ".join(name for name, _, _ in sources), num_episodes, len(sources),
+                    execution_noise_std)
+    return ExpertDataset(jnp.concatenate(obs), jnp.concatenate(actions),
+                         {**(metadata or {}), "description": text, "env": env_base.to_dict(),
+                          "num_episodes": num_episodes, "execution_noise_std": execution_noise_std,
+                          "starts": starts})
+
+
+def _normal(value: Any) -> Any:
+    value = json.loads(json.dumps(value, default=str))
+    if isinstance(value, dict) and {"dt", "trajectory"} <= set(value):
+        try:  # an EnvConfig dict: written before a field existed, it still describes the same task
+            return EnvConfig.from_dict(value).to_dict()
+        except (TypeError, ValueError):
+            pass
+    return value
+
+
+def metadata_matches(metadata: Mapping[str, Any], wanted: Mapping[str, Any]) -> bool:
+    """Whether a dataset's ``metadata`` holds every ``wanted`` item (as JSON data; EnvConfig dicts
+    compare as configs): the one rule by which a saved dataset is reused."""
+    return all(k in metadata and _normal(metadata[k]) == _normal(v) for k, v in wanted.items())
+
+
+def find(path: str | os.PathLike, wanted: Mapping[str, Any]) -> ExpertDataset | None:
+    """The dataset saved at ``path`` if it loads and :func:`metadata_matches` ``wanted``, else
+    ``None`` (missing, damaged or of other settings)."""
+    if not Path(path).exists():
+        return None
+    try:
+        dataset = load(path)
+    except ValueError:
+        return None
+    return dataset if metadata_matches(dataset.metadata, wanted) else None
+
+
+def load_or_build(path: str | os.PathLike, wanted: Mapping[str, Any], make: Callable[[], ExpertDataset],
+                  *, reuse: bool = True) -> tuple[ExpertDataset, bool]:
+    """``(dataset, reused)``: the dataset at ``path`` if ``reuse`` and :func:`find` accepts it; else
+    ``make()`` with ``wanted`` added to its metadata, saved to ``path`` (directories created) and
+    loaded back (so a run uses exactly the bytes on disk)."""
+    if reuse:
+        dataset = find(path, wanted)
+        if dataset is not None:
+            return dataset, True
+    dataset = make()
+    dataset = ExpertDataset(dataset.observations, dataset.actions, {**dataset.metadata, **wanted})
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    save(dataset, path)
+    return load(path), False
