@@ -1,16 +1,47 @@
-"""What the command lines share: tyro parsing whose errors are one line ``error: ...`` (exit 2).
+"""What the command lines share: tyro parsing, flags generated from the configs, one error form,
+the exit status and the XLA flags.
 
-tyro reports a bad flag (``--num-envs abc``, an unknown option, a missing ``--out``) in a framed box of
-ten lines with the flag's help; :func:`parse` prints the box's message as one line instead, the same
-form as the config errors (``error: TrainConfig.batch_size = ... is invalid: allowed ...``), and
-exits with status 2. ``--help`` prints as usual.
+* :func:`parse`: tyro reports a bad flag (``--num-envs abc``, an unknown option, a missing ``--out``)
+  in a framed box of ten lines with the flag's help; :func:`parse` prints the box's message as one
+  line instead, the same form as the config errors (``error: TrainConfig.batch_size = ... is
+  invalid: allowed ...``), and exits with status 2. ``--help`` prints as usual, the help of every
+  flag taken from the field's docstring (or, for the generated flags, from the config's
+  ``Attributes`` block).
+* :func:`config_flags`: a plain dataclass with a config's fields for tyro to fill (no validation,
+  so that the config's own validation runs afterwards and its error is ours to print).
+* :func:`run_main`: every error as one line ``error: ...`` and its :func:`exit_status` (2: bad
+  arguments, 1: the run failed).
+* :func:`default_xla_flags`: set before jax starts its backend.
+
+This module imports nothing heavy (no jax), so that a command line can call
+:func:`default_xla_flags` before anything else.
 """
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
+import os
+import re
 import sys
-from typing import Any, Sequence
+import typing
+from typing import Annotated, Any, Optional, Sequence
+
+FAST_COMPILE = "--xla_backend_optimization_level=1"
+"""Level 1 compiles the training programs 2-3x faster than XLA's default on the project's CPU and
+gave the same figures at the same speed (docs/benchmarks.md)."""
+
+
+def default_xla_flags(*flags: str) -> None:
+    """Add each ``--name=value`` of ``flags`` (default: :data:`FAST_COMPILE`) to ``XLA_FLAGS`` unless
+    ``XLA_FLAGS`` already chooses that name (the user's setting wins). Call before jax computes
+    anything."""
+    current = os.environ.get("XLA_FLAGS", "")
+    for flag in flags or (FAST_COMPILE,):
+        name = flag.lstrip("-").split("=", 1)[0]
+        if name not in current:
+            current = f"{current} {flag}".strip()
+    os.environ["XLA_FLAGS"] = current
 
 _FRAME = "╭╮╰╯│─━┃┏┓┗┛"
 
@@ -68,7 +99,103 @@ def parse(cls: Any, argv: Sequence[str] | None, *, prog: str, description: str) 
     return options
 
 
-__all__ = ["box_message", "one_line", "parse"]
+
+
+def attribute_docs(cls) -> dict[str, str]:
+    """``name: text`` entries of a Google-style ``Attributes`` block of ``cls``'s docstring
+    (``a, b, c:`` and ``a … b:`` entries too; the block runs to the end of the docstring)."""
+    doc = cls.__doc__ or ""
+    names = [f.name for f in dataclasses.fields(cls)]
+    out: dict[str, str] = {}
+    current: list[str] = []
+    in_block = False
+    for line in doc.splitlines():
+        if re.match(r"\s*Attributes\b.*:\s*$", line):
+            in_block = True
+            continue
+        if not in_block:
+            continue
+        m = re.match(r"^\s{4,8}([A-Za-z_][\w, …]*?):\s+(.*)$", line)
+        if m and any(n.strip() in names for n in re.split(r"[,…]", m.group(1))):
+            if "…" in m.group(1):
+                lo, hi = (p.strip() for p in m.group(1).split("…"))
+                current = names[names.index(lo):names.index(hi) + 1]
+            else:
+                current = [p.strip() for p in m.group(1).split(",") if p.strip() in names]
+            for n in current:
+                out[n] = m.group(2).strip()
+        elif current and line.strip():
+            for n in current:
+                out[n] += " " + line.strip()
+        elif not line.strip():
+            current = []
+    return out
+
+
+def _choices() -> dict[str, tuple[str, ...]]:
+    from uavjax.config import ALGORITHMS, BC_REGULARISATIONS, CRITIC_INPUTS
+    from uavjax.envs.uav_env import INITIAL_STATES
+
+    return {"algorithm": ALGORITHMS, "critic_input": CRITIC_INPUTS,
+            "bc_regularisation": BC_REGULARISATIONS, "initial_state": INITIAL_STATES}
+
+
+TRAJECTORY_PARAMS_HELP = ("overrides of the reference family's parameters as NAME=VALUE pairs "
+                          "(e.g. radius=3 speed=0.3)")
+
+
+def config_flags(cls: type, name: str, *, optional: bool = False, exclude: Sequence[str] = (),
+                 nested: dict[str, type] | None = None, suffix: str = "") -> type:
+    """A plain dataclass ``name`` with the fields of the config dataclass ``cls`` for tyro to fill.
+
+    Types and defaults are ``cls``'s (with ``optional``, every field is ``Optional`` with default
+    ``None``: "not given"); the help of each flag is the field's entry in ``cls``'s ``Attributes``
+    docstring block, its choices and ``suffix``. ``trajectory_params`` is given as ``NAME=VALUE``
+    strings (:func:`parse_trajectory_params`); ``nested`` maps a field to the flag class that stands
+    for it (e.g. ``env`` → the EnvConfig flags); ``exclude`` leaves fields out.
+    """
+    hints = typing.get_type_hints(cls)
+    docs, choices = attribute_docs(cls), _choices()
+    fields = []
+    for f in dataclasses.fields(cls):
+        if f.name in exclude:
+            continue
+        help_text = " ".join(filter(None, [docs.get(f.name, ""), f"Choices: {', '.join(choices[f.name])}."
+                                           if f.name in choices else ""])) + suffix
+        typ = hints[f.name]
+        if f.name == "trajectory_params":
+            typ, help_text = tuple[str, ...], TRAJECTORY_PARAMS_HELP + suffix
+        if nested and f.name in nested:
+            typ = nested[f.name]
+            fields.append((f.name, typ, dataclasses.field(default_factory=typ)))
+            continue
+        if optional:
+            spec = dataclasses.field(default=None)
+            typ = Optional[typ]
+        elif f.name == "trajectory_params":
+            spec = dataclasses.field(default=())
+        elif f.default_factory is not dataclasses.MISSING:
+            spec = dataclasses.field(default_factory=f.default_factory)
+        else:
+            spec = dataclasses.field(default=f.default)
+        fields.append((f.name, Annotated[typ, _arg(help_text or None)], spec))
+    return dataclasses.make_dataclass(name, fields, kw_only=True)
+
+
+def _arg(help_text: str | None):
+    import tyro
+
+    return tyro.conf.arg(help=help_text)
+
+
+def given(flags: Any, prefix: str = "--env.") -> dict[str, Any]:
+    """The fields of an ``optional`` :func:`config_flags` instance that were given (not ``None``),
+    with ``trajectory_params`` parsed (``prefix``: the flags' prefix, for its error message)."""
+    out = {k: v for k, v in dataclasses.asdict(flags).items() if v is not None}
+    if "trajectory_params" in out:
+        out["trajectory_params"] = parse_trajectory_params(out["trajectory_params"],
+                                                           f"{prefix}trajectory-params")
+    return out
 
 
 def parse_trajectory_params(pairs: Sequence[str], flag: str = "--env.trajectory-params") -> tuple:
@@ -84,3 +211,41 @@ def parse_trajectory_params(pairs: Sequence[str], flag: str = "--env.trajectory-
         if not sep or not name.strip():
             raise ValueError(f"{flag}: {item!r} is not NAME=VALUE with a number VALUE")
     return tuple(out)
+
+
+def exit_status(error: BaseException) -> int | None:
+    """The exit status of a command line that stopped with ``error``: 2 for bad arguments (a
+    :class:`~uavjax.errors.UsageError`, a config value, an output directory that holds another
+    run), 1 for a run that failed (non-finite values, a failed write, a damaged checkpoint); ``None``
+    for anything else (a bug: let it raise)."""
+    from uavjax.checkpoint import CheckpointError, ConfigMismatchError
+
+    if isinstance(error, ConfigMismatchError):
+        return 2
+    if isinstance(error, (CheckpointError, OSError, RuntimeError)):
+        return 1
+    if isinstance(error, ValueError):  # UsageError, ConfigError and the library's argument checks
+        return 2
+    return None
+
+
+def report_error(error: BaseException) -> None:
+    print(f"error: {one_line(error)}", file=sys.stderr)
+
+
+def run_main(cls: Any, argv: Sequence[str] | None, body, *, prog: str, description: str) -> int:
+    """Parse ``argv`` into ``cls`` (:func:`parse`), run ``body(options) -> exit status`` and turn an
+    error into one line ``error: ...`` and its :func:`exit_status`."""
+    options = parse(cls, argv, prog=prog, description=description.strip().split("\n\n")[0])
+    try:
+        return body(options)
+    except Exception as e:  # noqa: BLE001 - mapped to an exit status, or raised again
+        code = exit_status(e)
+        if code is None:
+            raise
+        report_error(e)
+        return code
+
+
+__all__ = ["box_message", "exit_status", "one_line", "parse", "parse_trajectory_params", "report_error",
+           "run_main"]

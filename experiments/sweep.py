@@ -63,6 +63,7 @@ from typing import Annotated, Any, Literal, Optional
 
 import tyro
 
+from experiments import studies as studies_registry
 from experiments.evaluate import EnvOverrides
 from uavjax import algorithms, report
 from uavjax.report import fmt
@@ -75,10 +76,8 @@ from uavjax.io import atomic_write, file_digest, json_digest, read_json, write_j
 PIPELINE_ORDER: tuple[str, ...] = ("ddpg", "td3", "td3_lstm", "td3_bc", "td3_lstm_bc")
 EXPERT_SOURCES: tuple[str, ...] = ("td3", "td3_lstm")
 FORMAT_VERSION = 1
-STUDIES: tuple[str, ...] = ("general_tracker", "ablation")
-"""The extra studies ``--studies`` can run after the paper's experiments (issues 5 and 7)."""
-STUDY_OUTPUT: dict[str, str] = {"general_tracker": "general_tracker.json", "ablation": "ablation.json"}
-"""Each study's result file in ``DIR/<study>/`` (its report section is rendered from it)."""
+STUDIES: tuple[str, ...] = tuple(studies_registry.REGISTRY)
+"""The extra studies ``--studies`` can run after the paper's experiments (:mod:`experiments.studies`)."""
 
 
 # -- presets --------------------------------------------------------------------------------------
@@ -313,39 +312,11 @@ def make_plan(options: Options, argv: list[str] | None = None) -> Plan:
     out = options.out if options.out is not None else Path("runs") / options.preset
     command = "python -m experiments.sweep" + ("" if not argv else " " + shlex.join(argv))
     names = options.studies if options.studies is not None else preset.studies
-    studies = {name: study_args(name, preset.study_sizes.get(name, {})) for name in dict.fromkeys(names)}
+    studies = {name: studies_registry.resolve(name, preset.study_sizes.get(name, {}))
+               for name in dict.fromkeys(names)}
     return Plan(name=out.name, preset=options.preset, out=out, algorithms=reported,
                 trained=trained_order, seeds=tuple(range(seeds)), configs=configs, train_env=train_env,
                 expert=expert, conditions=conditions, notes=notes, command=command, studies=studies)
-
-
-def _flags(args: dict) -> list[str]:
-    """A study's argument dict as command-line flags (``None``: left at the study's default)."""
-    argv: list[str] = []
-    for key, value in args.items():
-        if value is None:
-            continue
-        argv.append("--" + key.replace("_", "-"))
-        argv += [str(v) for v in value] if isinstance(value, (list, tuple)) else [str(value)]
-    return argv
-
-
-def study_args(name: str, sizes: dict) -> dict:
-    """Every argument of study ``name`` (``sizes`` over its defaults), as stored in its marker."""
-    if name == "general_tracker":
-        from experiments import general_tracker
-
-        try:
-            namespace = general_tracker.parser().parse_args(_flags(sizes))
-        except SystemExit:
-            raise UsageError(f"study general_tracker: bad arguments {sizes}") from None
-        return _jsonable(general_tracker.study_args(namespace))
-    from experiments import ablation
-
-    try:
-        return ablation.args_dict(ablation.args_from_dict(sizes))
-    except TypeError as e:
-        raise UsageError(f"study ablation: bad arguments {sizes}: {e}") from None
 
 
 # -- helpers --------------------------------------------------------------------------------------
@@ -578,26 +549,18 @@ def _check_studies(plan: Plan, resume: bool) -> None:
                              "directory")
 
 
-def _describe_study(name: str, args: dict) -> str:
-    if name == "general_tracker":
-        return (f"study general_tracker (issue 5): TD3-LSTM-BC on the reference distribution, "
-                f"{args['seeds']} seed(s) x {args['episodes']} episodes after {args['bc_steps']} BC updates "
-                f"on {args['expert_episodes']} PD-expert episodes")
-    return (f"study ablation (issue 7): {args['algorithm']}, {args['seeds']} seed(s) x "
-            f"{args['episodes'] or TrainConfig(algorithm=args['algorithm']).episodes} episodes, experts "
-            f"{', '.join(args['experts'])}, methods {', '.join(args['methods'])}")
-
-
 def study_stage(plan: Plan, name: str, resume: bool, stages: Stages) -> dict:
     """Run study ``name`` into ``DIR/<name>/`` (skipped when its marker says it ran with these
     arguments and its output is the one it wrote); returns its loaded result JSON."""
+    module = studies_registry.get(name)
     args = plan.studies[name]
     out = plan.out / name
-    output = out / STUDY_OUTPUT[name]
+    output = out / studies_registry.output_file(name)
     marker_path = _study_marker(plan, name)
     digest = json_digest({"study": name, "args": args})
     marker = read_json(marker_path) if resume else None
-    what = _describe_study(name, args)
+    parsed = studies_registry.args_from_dict(module.Args, args)
+    what = module.describe(parsed)
     if (marker is not None and marker.get("done") and marker.get("digest") == digest
             and output.exists() and marker.get("output_sha256") == file_digest(output)):
         stages.start(what + " — done already, skipped")
@@ -606,43 +569,21 @@ def study_stage(plan: Plan, name: str, resume: bool, stages: Stages) -> dict:
     started = {"study": name, "digest": digest, "args": args, "done": False}
     write_json(marker_path, started)
     t = time.perf_counter()
-    if name == "general_tracker":
-        from experiments import general_tracker
-
-        argv = _flags(args) + ["--out", str(out)] + ([] if resume else ["--no-resume", "--overwrite"])
-        code = general_tracker.main(argv)
-        if code != 0:
-            raise RuntimeError(f"study general_tracker failed (exit status {code}; "
-                               f"python -m experiments.general_tracker {shlex.join(argv)})")
-    else:
-        from experiments import ablation
-
-        ablation.main(dataclasses.replace(ablation.args_from_dict(args), out=out))
+    module.run(parsed, out, resume=resume, overwrite=not resume, log=Stages.info)
     if not output.exists():
         raise RuntimeError(f"study {name} wrote no {output}")
     write_json(marker_path, {**started, "done": True, "output": output.name,
-                              "output_sha256": file_digest(output),
-                              "wall_seconds": time.perf_counter() - t})
+                             "output_sha256": file_digest(output),
+                             "wall_seconds": time.perf_counter() - t})
     stages.info(f"{name}: wrote {output} in {time.perf_counter() - t:.0f} s")
     return json.loads(output.read_text())
-
-
-def study_section(name: str, data: dict) -> str:
-    """The report section of study ``name`` from its loaded result JSON."""
-    if name == "general_tracker":
-        from experiments import general_tracker
-
-        return general_tracker.section(data)
-    from experiments import ablation
-
-    return ablation.section(data)
 
 
 def studies_report_stage(plan: Plan, metrics: dict, results: dict[str, dict], stages: Stages) -> None:
     """``report.md`` as the paper's report followed by one section per study of this plan (rendered
     from the studies' JSON). Written only when it differs, so a rerun touches nothing."""
     path = plan.out / "report.md"
-    text = report.render_report(metrics, [study_section(name, data) for name, data in results.items()])
+    text = report.render_report(metrics, studies_registry.sections(results))
     old = path.read_text() if path.exists() else None
     what = f"report.md: sections of {', '.join(results)}" if results else None
     if old == text:

@@ -1,9 +1,9 @@
-"""experiments.general_tracker's acceptance table on a hand-made matrix result, and ``--evaluate-only``
+"""The general-tracker study's acceptance table on a hand-made matrix result, and ``--evaluate-only``
 refusing to run without the saved policies (no training here; the training itself is the README's
 reproducible command)."""
 from __future__ import annotations
 
-from experiments import general_tracker
+from experiments.studies import args_dict, general_tracker
 from uavjax import suite
 from uavjax.suite.matrix import cell
 
@@ -53,7 +53,7 @@ def test_render_is_the_markdown_of_the_json():
             "policy_mean": 0.04, "policy_std": 0.001, "policy_per_seed": [0.039, 0.041],
             "pd_observation": 0.035, "pd_oracle": 0.034, "limit": 0.033, "ratio": 0.04 / 0.035,
             "passes": True}
-    args = general_tracker.study_args(general_tracker.parser().parse_args(["--seeds", "2"]))
+    args = args_dict(general_tracker.Args(seeds=2))
     data = {"args": args, "timing_seconds": {"compile": 35.2, "run": 776.4}, "this_call": "this call 812 s",
             "acceptance_set": "test", "lines": [line], "accepted": True}
     text = general_tracker.render(data)

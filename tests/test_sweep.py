@@ -190,7 +190,8 @@ def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_p
 
     import numpy as np
 
-    from experiments import ablation, general_tracker, sweep
+    from experiments import sweep
+    from experiments.studies import ablation, args_from_dict, general_tracker
     from uavjax.report import render_report
 
     out = tmp_path / "smoke"
@@ -209,7 +210,7 @@ def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_p
     gt = json.loads((out / "general_tracker" / "general_tracker.json").read_text())
     ab = json.loads((out / "ablation" / "ablation.json").read_text())
     assert (out / "general_tracker" / "general_tracker.md").read_text() == general_tracker.render(gt)
-    ab_args = ablation.args_from_dict(ab["args"])
+    ab_args = args_from_dict(ablation.Args, ab["args"])
     assert ab_args.seeds == 2 and ab_args.episodes == 8 and ab_args.experts == ("pd",)
     assert (out / "ablation" / "ablation.md").read_text() == ablation.markdown(ab, ab_args) + "\n"
     for name in ("general_tracker", "ablation"):
@@ -222,8 +223,8 @@ def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_p
     metrics = json.loads((out / "metrics.json").read_text())
     assert text.startswith(render_report(metrics))
     assert text == render_report(metrics, [general_tracker.section(gt), ablation.section(ab)])
-    gt_title = "## Extra study: a general tracker (issue 5)"
-    ab_title = "## Extra study: does the online phase improve on its expert? (issue 7 ablation)"
+    gt_title = "## Extra study: a general tracker"
+    ab_title = "## Extra study: does the online phase improve on its expert?"
     assert text.count(gt_title) == 1 and text.count(ab_title) == 1
     gt_section = text.split(gt_title)[1].split(ab_title)[0]
     ab_section = text.split(ab_title)[1]

@@ -8,4 +8,10 @@ class ConfigError(ValueError):
     value and what is allowed (``TrainConfig.batch_size = 300 is invalid: allowed <= ...``)."""
 
 
-__all__ = ["ConfigError"]
+class UsageError(ValueError):
+    """An argument of a command line or a study that is not allowed (``--seeds = 0 is invalid: ...``,
+    ``--references: unknown [...]``); the command lines print it as one line ``error: ...`` and exit
+    with status 2."""
+
+
+__all__ = ["ConfigError", "UsageError"]

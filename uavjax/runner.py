@@ -154,11 +154,13 @@ def _refusal(run_dir: Path, mismatch: ConfigMismatchError) -> ConfigMismatchErro
         "or overwrite it (overwrite=True; --overwrite on the command line)", mismatch.fields)
 
 
-def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequence[int]) -> None:
-    """Raise :class:`~uavjax.checkpoint.ConfigMismatchError` if ``out_dir/<algorithm>/`` holds a run
-    of another config or other seeds (what :func:`run_training` refuses without ``overwrite``); for a
-    command line to call before it collects expert data or compiles. Creates nothing."""
-    run_dir = Path(out_dir) / config.algorithm
+def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequence[int],
+                  name: str | None = None) -> None:
+    """Raise :class:`~uavjax.checkpoint.ConfigMismatchError` if ``out_dir/<name>/`` (default name:
+    the algorithm) holds a run of another config or other seeds (what :func:`run_training` refuses
+    without ``overwrite``); for a command line to call before it collects expert data or compiles.
+    Creates nothing."""
+    run_dir = Path(out_dir) / (name or config.algorithm)
     if (run_dir / "checkpoints").is_dir():
         with Checkpointer(run_dir / "checkpoints") as ckpt:
             mismatch = _find_mismatch(ckpt, run_dir, config, normalise_seeds(seeds), None)
@@ -436,13 +438,16 @@ def write_round_csv(path: Path, config: TrainConfig, logs: dict, seed_index: int
 def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str | Path,
                  expert: ExpertDataset | str | Path | None = None, resume: bool = True,
                  progress: bool = True, *, keep_checkpoints: int = 3, checkpoint_every: int = 1,
-                 stop_after_chunks: int | None = None, overwrite: bool = False) -> TrainingResult:
+                 stop_after_chunks: int | None = None, overwrite: bool = False,
+                 name: str | None = None) -> TrainingResult:
     """Train ``config`` for every seed (see the module docstring for what is written where).
 
     Args:
       config: the run.
       seeds: a count (``4`` → seeds 0–3) or the seeds themselves.
-      out_dir: results go to ``out_dir/<algorithm>/`` (checkpoints in its ``checkpoints/``).
+      out_dir: results go to ``out_dir/<name>/`` (checkpoints in its ``checkpoints/``).
+      name: the run's directory name (default: ``config.algorithm``; a registered variant of
+        :mod:`uavjax.algorithms` or a study's method uses its own name).
       expert: the behaviour-cloning data (an :class:`ExpertDataset` or a file of
         :func:`uavjax.experts.save`); required by ``td3_bc``/``td3_lstm_bc``, ignored otherwise.
       resume: continue from the latest complete checkpoint if there is one; ``False`` deletes this
@@ -470,7 +475,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
     seeds = normalise_seeds(seeds)
     expert = _prepare_expert(config, expert)
     expert_sha = expert_digest(expert) if config.uses_bc else None
-    run_dir = check_output_dir(Path(out_dir) / config.algorithm)
+    run_dir = check_output_dir(Path(out_dir) / (name or config.algorithm))
     ckpt_dir = run_dir / "checkpoints"
     S = len(seeds)
 
@@ -510,7 +515,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
             start_chunk = 0
             resumed_from = None
 
-        bar = _progress_bar(config, S, start_chunk, progress)
+        bar = _progress_bar(config, S, start_chunk, progress, run_dir.name)
         if start_chunk:
             _set_postfix(bar, config, logs, start_chunk)
         chunk = start_chunk
@@ -555,7 +560,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                 f"training is kept in checkpoint step {chunk} in {ckpt_dir}: rerun the same command "
                 "to write them") from e
     if progress:
-        print(f"{config.algorithm}: {S} seed(s), compile {compile_seconds:.1f} s"
+        print(f"{run_dir.name}: {S} seed(s), compile {compile_seconds:.1f} s"
               f"{' (cached)' if cached else ''}, run {run_seconds:.1f} s, checkpoints "
               f"{checkpoint_seconds:.1f} s" + (f"; results in {run_dir}" if complete else
                                                f"; stopped after chunk {chunk}/{config.num_chunks}"),
@@ -575,13 +580,13 @@ def _restore_latest(ckpt: Checkpointer, target, config, seeds, expert_sha, progr
     return None
 
 
-def _progress_bar(config: TrainConfig, num_seeds: int, start_chunk: int, progress: bool):
+def _progress_bar(config: TrainConfig, num_seeds: int, start_chunk: int, progress: bool, label: str):
     if not progress:
         return None
     from tqdm.auto import tqdm
 
     return tqdm(total=config.episodes, initial=start_chunk * config.rounds_per_chunk * config.num_envs,
-                unit="ep", desc=f"{config.algorithm} x{num_seeds} seeds", dynamic_ncols=True,
+                unit="ep", desc=f"{label} x{num_seeds} seeds", dynamic_ncols=True,
                 file=sys.stderr)
 
 

@@ -15,7 +15,7 @@ from uavjax.suite.conditions import (DEFAULT_NOISE_SEEDS, Condition, condition, 
                                      steps_for_duration)
 from uavjax.suite.matrix import DISTURBANCES, Disturbance, evaluate_matrix, references
 from uavjax.suite.rows import (AXES, QUANTITIES, REFERENCE_LABELS, REFERENCE_ROWS, STATS,
-                               evaluate_algorithm, evaluate_condition, evaluate_limit, evaluate_pd,
+                               evaluate_algorithm, evaluate_condition, evaluate_controller, evaluate_limit, evaluate_pd,
                                evaluate_policies, label, leaves_mean, leaves_std, load_episodes,
                                median_seed_index, solve_limit)
 from uavjax.suite.runs import discover_policies, evaluation_inputs, same_inputs, seed_number, training_env
@@ -23,7 +23,7 @@ from uavjax.suite.runs import discover_policies, evaluation_inputs, same_inputs,
 __all__ = [
     "AXES", "Condition", "DEFAULT_NOISE_SEEDS", "DISTURBANCES", "Disturbance", "QUANTITIES",
     "REFERENCE_LABELS", "REFERENCE_ROWS", "STATS", "condition", "condition_name", "discover_policies",
-    "evaluate_algorithm", "evaluate_condition", "evaluate_limit", "evaluate_matrix", "evaluate_pd",
+    "evaluate_algorithm", "evaluate_condition", "evaluate_controller", "evaluate_limit", "evaluate_matrix", "evaluate_pd",
     "evaluate_policies", "evaluation_inputs", "label", "leaves_mean", "leaves_std", "limit_note",
     "load_episodes", "median_seed_index", "normal_condition", "paper_conditions", "paper_key",
     "references", "same_inputs", "seed_number", "solve_limit", "steps_for_duration", "training_env",

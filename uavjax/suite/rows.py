@@ -116,24 +116,31 @@ def evaluate_algorithm(policy_dirs: Sequence[Path], condition: Condition):
     return evaluate_policies([load_policy(p) for p in policy_dirs], condition)
 
 
-def evaluate_pd(condition: Condition, mode: str):
-    """The PD controller (``mode``) on ``condition``: metrics averaged over the noise episodes and the
-    arrays of the first episode ``[N, 3]``."""
+def evaluate_controller(condition: Condition, init, apply):
+    """A functional controller ``(init, apply)`` on ``condition``: metrics averaged over the noise
+    episodes and the arrays of the first episode ``[N, 3]``."""
     import jax
 
-    from uavjax import control, evaluation
+    from uavjax import evaluation
     from uavjax.envs.uav_env import UAVTrackingEnv
 
     env = UAVTrackingEnv(condition.env)
-    controller = control.pd_controller(condition.env, mode=mode)
     keys = evaluation.episode_keys(condition.noise_seeds)
 
     def run(keys):
-        return evaluation.evaluate_episodes(env, lambda _: controller, None, keys)
+        return evaluation.evaluate_episodes(env, lambda _: (init, apply), None, keys)
 
     episodes, metrics = jax.device_get(_compiled(run, keys)(keys))
     per_noise = [metrics_tree(metrics, j) for j in range(len(condition.noise_seeds))]
     return leaves_mean(per_noise), {k: v[0] for k, v in _episode_arrays(episodes).items()}
+
+
+def evaluate_pd(condition: Condition, mode: str):
+    """The PD controller (``mode``, built for the condition's ``dt``) on ``condition``
+    (:func:`evaluate_controller`)."""
+    from uavjax import control
+
+    return evaluate_controller(condition, *control.pd_controller(condition.env, mode=mode))
 
 
 _LIMITS: dict[EnvConfig, tuple] = {}
@@ -221,6 +228,6 @@ def load_episodes(out: str | Path) -> dict[str, dict[str, np.ndarray]]:
 
 
 __all__ = ["AXES", "QUANTITIES", "REFERENCE_LABELS", "REFERENCE_ROWS", "STATS", "evaluate_algorithm",
-           "evaluate_condition", "evaluate_limit", "evaluate_pd", "evaluate_policies", "label",
+           "evaluate_condition", "evaluate_controller", "evaluate_limit", "evaluate_pd", "evaluate_policies", "label",
            "leaves_mean", "leaves_std", "load_episodes", "median_seed_index", "metrics_tree",
            "solve_limit"]

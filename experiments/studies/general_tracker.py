@@ -1,5 +1,5 @@
 """One general tracker: a TD3-LSTM-BC policy trained on a distribution of references and starts, tested
-on references it never saw. ``python -m experiments.general_tracker [--out runs/general_tracker]``
+on references it never saw. ``python -m experiments.studies.general_tracker [--out runs/general_tracker]``
 
 1. Expert data: the observation-only PD controller (:func:`uavjax.control.pd_controller`, it needs
    nothing but the observation, so it tracks any reference) rolled out on the training distribution
@@ -28,18 +28,84 @@ exist, one per seed, trained with the configuration the arguments describe).
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
+from typing import Annotated, Optional
 
+import tyro
+
+from experiments.studies import args_dict
 from uavjax.envs.uav_env import EnvConfig
+from uavjax.errors import UsageError
 from uavjax.io import atomic_write, read_json, write_json
 
+NAME = "general_tracker"
 TRAIN_ENV = EnvConfig(trajectory="mixture", reference_distribution="train", initial_state="random_offset")
 """The training task: the mixture family drawn per episode, random starts (±1 m, ±0.5 m/s)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    """The general tracker's arguments (the defaults are the measured study)."""
+
+    seeds: int = 2
+    """seeds, trained side by side"""
+    episodes: int = 128
+    """online training episodes per seed"""
+    bc_steps: int = 60000
+    """behaviour-cloning updates"""
+    bc_batch_size: int = 256
+    """behaviour-cloning batch"""
+    bc_lr: float = 3e-4
+    """behaviour-cloning learning rate"""
+    lstm_size: int = 64
+    """LSTM state size of the actor"""
+    actor_hidden: tuple[int, ...] = (128, 128)
+    """the actor head's layer sizes"""
+    expert_episodes: int = 512
+    """PD-expert episodes on the training distribution (half from rest, half from random starts)"""
+    expert_noise: float = 0.5
+    """std of the Gaussian execution noise of the expert episodes (m/s²); labels stay clean"""
+    expert_seed: int = 0
+    """key of the expert collection"""
+    tolerance: float = 1.5
+    """acceptance: the policy's overall position MAE at most this many times the observation-only
+    PD's on every test reference"""
+    references: Optional[tuple[str, ...]] = None
+    """evaluation references (default: every family's test, then validation, then default reference),
+    e.g. spiral/test helix/default"""
+
+
+def train_config(args: Args):
+    """The study's :class:`~uavjax.config.TrainConfig`."""
+    from uavjax.config import TrainConfig
+
+    return TrainConfig(algorithm="td3_lstm_bc", env=TRAIN_ENV, episodes=args.episodes,
+                       bc_steps=args.bc_steps, bc_batch_size=args.bc_batch_size, bc_lr=args.bc_lr,
+                       lstm_size=args.lstm_size, actor_hidden=tuple(args.actor_hidden),
+                       chunk_rounds=max(1, min(4, args.episodes // 32)))
+
+
+def reference_names(args: Args) -> list[str]:
+    """The evaluated references (:class:`UsageError` for an unknown one)."""
+    from uavjax import suite
+
+    names = [n for n, _, _ in suite.references()]
+    if args.references is None:
+        return [n for kind in ("test", "validation", "default") for n in names if n.endswith("/" + kind)]
+    unknown = [n for n in args.references if n not in names]
+    if unknown:
+        raise UsageError(f"--references: unknown {unknown}; known: {names}")
+    return list(args.references)
+
+
+def describe(args: Args) -> str:
+    return (f"study general_tracker: TD3-LSTM-BC on the reference distribution, {args.seeds} seed(s) x "
+            f"{args.episodes} episodes after {args.bc_steps} BC updates on {args.expert_episodes} "
+            "PD-expert episodes")
 
 
 def collect_expert(out: Path, episodes: int, noise: float, seed: int, log=print):
@@ -135,41 +201,50 @@ def _saved_policies_problem(dirs: list[Path], config, seeds: int) -> str | None:
     return None
 
 
-def parser() -> argparse.ArgumentParser:
-    """The command line (``experiments.sweep`` resolves its ``--studies general_tracker`` sizes with it)."""
-    p = argparse.ArgumentParser(prog="python -m experiments.general_tracker",
-                                description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=Path("runs/general_tracker"))
-    p.add_argument("--seeds", type=int, default=2)
-    p.add_argument("--episodes", type=int, default=128, help="online training episodes per seed")
-    p.add_argument("--bc-steps", type=int, default=60000, help="behaviour-cloning updates")
-    p.add_argument("--bc-batch-size", type=int, default=256)
-    p.add_argument("--bc-lr", type=float, default=3e-4)
-    p.add_argument("--lstm-size", type=int, default=64)
-    p.add_argument("--actor-hidden", type=int, nargs="+", default=[128, 128])
-    p.add_argument("--expert-episodes", type=int, default=512)
-    p.add_argument("--expert-noise", type=float, default=0.5)
-    p.add_argument("--expert-seed", type=int, default=0)
-    p.add_argument("--tolerance", type=float, default=1.5)
-    p.add_argument("--references", nargs="+", default=None, metavar="NAME",
-                   help="evaluation references (default: every family's test, then validation, then "
-                        "default reference), e.g. spiral/test helix/default")
-    p.add_argument("--no-resume", action="store_true", help="start the training over")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace a training of another configuration in OUT/td3_lstm_bc/")
-    p.add_argument("--evaluate-only", action="store_true",
-                   help="no expert collection and no training: evaluate the saved policies of "
-                        "OUT/td3_lstm_bc/seed_<i>/policy (checked against this configuration)")
-    return p
+def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, evaluate_only: bool = False,
+        log=print) -> dict:
+    """Expert, training and evaluation into ``out`` (see the module docstring); returns the data of
+    ``out/general_tracker.json``. ``evaluate_only``: evaluate the saved policies, no expert and no
+    training (a :class:`UsageError` if they are not the ones these arguments describe)."""
+    from uavjax import suite
 
+    out = Path(out)
+    names = reference_names(args)
+    config = train_config(args)
+    if evaluate_only:
+        policies = suite.discover_policies(out, ["td3_lstm_bc"])
+        problem = _saved_policies_problem(policies.get("td3_lstm_bc", []), config, args.seeds)
+        timing = read_json(out / "training_time.json")
+        if problem is None and timing is None:
+            problem = f"{out / 'training_time.json'} is missing"
+        if problem is not None:
+            raise UsageError(f"--evaluate-only: {problem}")
+        seeds = list(range(args.seeds))
+        this_call = "not retrained: evaluation only"
+    else:
+        from uavjax.runner import run_training
 
-RUN_FLAGS = ("out", "no_resume", "overwrite", "evaluate_only")
-"""The arguments that say where and how to run, not what the study is (left out of its ``args``)."""
-
-
-def study_args(namespace: argparse.Namespace) -> dict:
-    """The arguments that define the study (every one but :data:`RUN_FLAGS`), JSON-ready."""
-    return {k: v for k, v in vars(namespace).items() if k not in RUN_FLAGS}
+        expert = collect_expert(out, args.expert_episodes, args.expert_noise, args.expert_seed, log)
+        t = time.perf_counter()
+        result = run_training(config, args.seeds, out, expert=expert, resume=resume, overwrite=overwrite)
+        if not result.complete:
+            raise RuntimeError("the general tracker's training did not complete")
+        timing = _training_time(out, result)
+        seeds = list(result.seeds)
+        this_call = f"this call {time.perf_counter() - t:.0f} s"
+        policies = suite.discover_policies(out, ["td3_lstm_bc"])
+    res = suite.evaluate_matrix(policies, TRAIN_ENV, reference_names=names, disturbance_names=["none"],
+                                log=log)
+    lines = acceptance(res, tolerance=args.tolerance)
+    judged = [line for line in lines if line["set"] == ACCEPTANCE_SET]
+    ok = bool(judged) and all(line["passes"] and line["held_out"] for line in judged)
+    data = json.loads(json.dumps(
+        {"config": config.to_dict(), "args": args_dict(args), "seeds": seeds, "timing_seconds": timing,
+         "this_call": this_call, "acceptance_set": ACCEPTANCE_SET, "lines": lines, "accepted": ok,
+         "matrix": res}, default=str))
+    atomic_write(out / "general_tracker.md", render(data))
+    write_json(out / "general_tracker.json", data)
+    return data
 
 
 def summary(data: dict) -> str:
@@ -206,7 +281,7 @@ def render(data: dict) -> str:
 def section(data: dict) -> str:
     """The report section of the general-tracker study, from its ``general_tracker.json``."""
     return "\n".join([
-        "## Extra study: a general tracker (issue 5)",
+        "## Extra study: a general tracker",
         "",
         "One TD3-LSTM-BC policy trained on a distribution of references and random starts (the "
         "`mixture` family, held-out parameter intervals left out) instead of the paper's single "
@@ -223,69 +298,33 @@ def section(data: dict) -> str:
     ])
 
 
+@dataclasses.dataclass(kw_only=True)
+class Options:
+    """Train one general tracker and score it on held-out references."""
+
+    out: Path = Path("runs/general_tracker")
+    """output directory (expert data, training, results)"""
+    resume: bool = True
+    """continue the training from its latest checkpoint (--no-resume starts over)"""
+    overwrite: bool = False
+    """replace a training of another configuration in OUT/td3_lstm_bc/"""
+    evaluate_only: bool = False
+    """no expert collection and no training: evaluate the saved policies of OUT/td3_lstm_bc/seed_<i>/policy
+    (checked against this configuration)"""
+    args: Annotated[Args, tyro.conf.arg(name="")] = dataclasses.field(default_factory=Args)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    from experiments.cli import run_main
 
-    from uavjax import suite
-    from uavjax.config import TrainConfig
+    def body(options: Options) -> int:
+        data = run(options.args, options.out, resume=options.resume, overwrite=options.overwrite,
+                   evaluate_only=options.evaluate_only, log=lambda s: print(s, file=sys.stderr))
+        print(render(data))
+        return 0
 
-    log = lambda s: print(s, file=sys.stderr)  # noqa: E731
-    out = args.out
-    names = [n for n, _, _ in suite.references()]
-    if args.references is None:
-        names = [n for kind in ("test", "validation", "default") for n in names if n.endswith("/" + kind)]
-    else:
-        unknown = [n for n in args.references if n not in names]
-        if unknown:
-            log(f"[general] --references: unknown {unknown}; known: {names}")
-            return 2
-        names = list(args.references)
-    config = TrainConfig(algorithm="td3_lstm_bc", env=TRAIN_ENV, episodes=args.episodes,
-                         bc_steps=args.bc_steps, bc_batch_size=args.bc_batch_size, bc_lr=args.bc_lr,
-                         lstm_size=args.lstm_size, actor_hidden=tuple(args.actor_hidden),
-                         chunk_rounds=max(1, min(4, args.episodes // 32)))
-    if args.evaluate_only:
-        policies = suite.discover_policies(out, ["td3_lstm_bc"])
-        problem = _saved_policies_problem(policies.get("td3_lstm_bc", []), config, args.seeds)
-        timing_path = out / "training_time.json"
-        if problem is None and not timing_path.exists():
-            problem = f"{timing_path} is missing"
-        if problem is not None:
-            log(f"[general] --evaluate-only: {problem}")
-            return 2
-        seeds = list(range(args.seeds))
-        timing = json.loads(timing_path.read_text())
-        this_call = "not retrained: evaluation only"
-    else:
-        from uavjax.runner import run_training
-
-        expert = collect_expert(out, args.expert_episodes, args.expert_noise, args.expert_seed, log)
-        t = time.perf_counter()
-        result = run_training(config, args.seeds, out, expert=expert, resume=not args.no_resume,
-                              overwrite=args.overwrite)
-        wall = time.perf_counter() - t
-        if not result.complete:
-            log("[general] training did not complete")
-            return 1
-        timing = _training_time(out, result)
-        seeds = list(result.seeds)
-        this_call = f"this call {wall:.0f} s"
-        policies = suite.discover_policies(out, ["td3_lstm_bc"])
-
-    res = suite.evaluate_matrix(policies, TRAIN_ENV, reference_names=names, disturbance_names=["none"],
-                                 log=log)
-    lines = acceptance(res, tolerance=args.tolerance)
-    judged = [line for line in lines if line["set"] == ACCEPTANCE_SET]
-    ok = bool(judged) and all(line["passes"] and line["held_out"] for line in judged)
-    data = json.loads(json.dumps(
-        {"config": config.to_dict(), "args": study_args(args), "seeds": seeds, "timing_seconds": timing,
-         "this_call": this_call, "acceptance_set": ACCEPTANCE_SET, "lines": lines, "accepted": ok,
-         "matrix": res}, default=str))
-    text = render(data)
-    atomic_write(out / "general_tracker.md", text)
-    write_json(out / "general_tracker.json", data)
-    print(text)
-    return 0
+    return run_main(Options, argv, body, prog="python -m experiments.studies.general_tracker",
+                    description=__doc__)
 
 
 if __name__ == "__main__":
