@@ -16,84 +16,80 @@ recomputes it). ``--matrix`` runs :mod:`experiments.matrix` instead.
 """
 from __future__ import annotations
 
-import os
+from experiments.cli import default_xla_flags
 
-if __name__ == "__main__" and "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    # Before jax starts its backend. Level 1 compiles 2-3x faster than XLA's default on this CPU and
-    # gave bit-identical results at the same speed (README "Reproducing the paper").
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
+if __name__ == "__main__":
+    default_xla_flags()  # before jax starts its backend
 
 import dataclasses
 import sys
-import typing
 from pathlib import Path
 from typing import Annotated, Optional
 
 import tyro
 
-from experiments.cli import one_line, parse_trajectory_params
+from experiments.cli import given, run_main
+from experiments.flags import EnvFlags
 from uavjax import algorithms
-from uavjax.envs.uav_env import INITIAL_STATES, EnvConfig
-from uavjax.io import atomic_write
+from uavjax.envs.uav_env import EnvConfig
+from uavjax.errors import UsageError
 from uavjax.suite import Condition, condition, discover_policies, evaluate_condition, load_episodes, training_env
-
-
-# -- CLI ------------------------------------------------------------------------------------------
-def _optional_mirror(cls, name: str, docs: dict[str, str]):
-    """A dataclass with ``cls``'s fields, each optional (``None``: keep the run's value)."""
-    hints = typing.get_type_hints(cls)
-    fields = []
-    for f in dataclasses.fields(cls):
-        typ = tuple[str, ...] if f.name == "trajectory_params" else hints[f.name]
-        help_text = docs.get(f.name, f"EnvConfig.{f.name}") + " (default: the run's training value)"
-        fields.append((f.name, Annotated[Optional[typ], tyro.conf.arg(help=help_text)],
-                       dataclasses.field(default=None)))
-    return dataclasses.make_dataclass(name, fields, kw_only=True)
-
-
-_ENV_DOCS = {
-    "dt": "step length, s",
-    "episode_steps": "steps per episode (default: the training duration / dt)",
-    "trajectory": "reference family (circle, helix, figure8, spiral, waypoints, random_smooth, …)",
-    "trajectory_params": "reference parameters as NAME=VALUE pairs (e.g. radius=3 speed=0.3)",
-    "reward_scale": "λ of the reward",
-    "action_noise_std": "σ of the Gaussian action disturbance (Experiment 3: 0.5)",
-    "integrator": "explicit or semi_implicit",
-    "initial_state": f"one of {INITIAL_STATES} (the paper's protocol: rest)",
-    "initial_position_range": "random_offset start box half-width, m",
-    "initial_velocity_range": "random_offset start velocity half-width, m/s",
-}
-EnvOverrides = _optional_mirror(EnvConfig, "EnvOverrides", _ENV_DOCS)
 
 
 @dataclasses.dataclass(kw_only=True)
 class Options:
     """Evaluate the policies of a run directory on one condition (any EnvConfig field)."""
 
-    run: Annotated[Path, tyro.conf.arg(help="run directory (a sweep's runs/<name> or an experiments.train --out)")]
-    name: Annotated[Optional[str], tyro.conf.arg(
-        help="condition name (directory under DIR/eval/); default derived from the fields")] = None
-    noise_seeds: Annotated[Optional[int], tyro.conf.arg(
-        help="noise episodes averaged when action_noise_std > 0 (keys PRNGKey(0..n-1); default 5)")] = None
-    algorithms: Annotated[Optional[tuple[str, ...]], tyro.conf.arg(
-        help=f"only these algorithms (default: every one found; {', '.join(algorithms.names())})")] = None
-    tell_policy_dt: Annotated[bool, tyro.conf.arg(
-        help="at another dt, run the policies with Policy.at_dt (their target-velocity feature "
-             "divides by the dt they run at, as a controller knows its sample time); "
-             "--no-tell-policy-dt keeps the training dt in the features")] = True
-    figures: Annotated[bool, tyro.conf.arg(help="write the PNG figures")] = True
-    force: Annotated[bool, tyro.conf.arg(help="recompute even if the same evaluation exists")] = False
-    env: Annotated[EnvOverrides, tyro.conf.arg(name="")] = dataclasses.field(default_factory=EnvOverrides)
+    run: Path
+    """run directory (a sweep's runs/<name> or an experiments.train --out)"""
+    name: Optional[str] = None
+    """condition name (directory under DIR/eval/); default derived from the fields"""
+    noise_seeds: Optional[int] = None
+    """noise episodes averaged when action_noise_std > 0 (keys PRNGKey(0..n-1); default 5)"""
+    algorithms: Optional[tuple[str, ...]] = None
+    """only these algorithms (default: every one found)"""
+    tell_policy_dt: bool = True
+    """at another dt, run the policies with Policy.at_dt (their target-velocity feature divides by the
+    dt they run at, as a controller knows its sample time); --no-tell-policy-dt keeps the training dt
+    in the features"""
+    figures: bool = True
+    """write the PNG figures"""
+    force: bool = False
+    """recompute even if the same evaluation exists"""
+    env: Annotated[EnvFlags, tyro.conf.arg(name="")] = dataclasses.field(default_factory=EnvFlags)
 
 
 def condition_from_options(options: Options, base: EnvConfig) -> Condition:
     """The :func:`uavjax.suite.condition` of the flags on the training task ``base``."""
-    given = {k: v for k, v in dataclasses.asdict(options.env).items() if v is not None}
-    if "trajectory_params" in given:
-        given["trajectory_params"] = parse_trajectory_params(given["trajectory_params"],
-                                                              "--trajectory-params")
-    return condition(base, given, noise_seeds=options.noise_seeds, tell_policy_dt=options.tell_policy_dt,
-                     name=options.name)
+    return condition(base, given(options.env, "--"), noise_seeds=options.noise_seeds,
+                     tell_policy_dt=options.tell_policy_dt, name=options.name)
+
+
+def evaluate(options: Options) -> int:
+    from uavjax import report
+    from uavjax.io import atomic_write
+
+    run_dir = options.run
+    if not run_dir.is_dir():
+        raise UsageError(f"--run {run_dir}: no such directory")
+    if options.algorithms:
+        unknown = sorted(set(options.algorithms) - set(algorithms.names()))
+        if unknown:
+            raise UsageError(f"unknown algorithm(s) {unknown}; known: {list(algorithms.names())}")
+    policies = discover_policies(run_dir, options.algorithms)
+    if not policies:
+        raise UsageError(f"no trained policies under {run_dir} (expected <algorithm>/seed_<i>/policy/)")
+    cond = condition_from_options(options, training_env(run_dir, policies))
+    print(f"[evaluate] {cond.name}: {cond.label}", file=sys.stderr)
+    result, out = evaluate_condition(run_dir, cond, options.algorithms, force=options.force,
+                                     log=lambda s: print(s, file=sys.stderr))
+    text = report.condition_tables(result, report.load_paper_tables())
+    atomic_write(out / "tables.md", text)
+    if options.figures:
+        report.condition_figures(result, load_episodes(out), out, prefix="")
+    print(text)
+    print(f"[evaluate] written to {out}", file=sys.stderr)
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,46 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     if "--matrix" in argv:  # policies x references x disturbances: experiments/matrix.py
         from experiments.matrix import main as matrix_main
         return matrix_main([a for a in argv if a != "--matrix"])
-    from experiments.cli import parse
-
-    options = parse(Options, argv, prog="python -m experiments.evaluate",
-                    description=__doc__.split("\n\n")[0])
-    from uavjax import report
-
-    run_dir = options.run
-    if not run_dir.is_dir():
-        print(f"error: --run {run_dir}: no such directory", file=sys.stderr)
-        return 2
-    if options.algorithms:
-        unknown = sorted(set(options.algorithms) - set(algorithms.names()))
-        if unknown:
-            print(f"error: unknown algorithm(s) {unknown}; known: {list(algorithms.names())}", file=sys.stderr)
-            return 2
-    policies = discover_policies(run_dir, options.algorithms)
-    if not policies:
-        print(f"error: no trained policies under {run_dir} (expected <algorithm>/seed_<i>/policy/)",
-              file=sys.stderr)
-        return 2
-    try:
-        condition = condition_from_options(options, training_env(run_dir, policies))
-    except ValueError as e:
-        print(f"error: {one_line(e)}", file=sys.stderr)
-        return 2
-    print(f"[evaluate] {condition.name}: {condition.label}", file=sys.stderr)
-    try:
-        result, out = evaluate_condition(run_dir, condition, options.algorithms, force=options.force,
-                                         log=lambda s: print(s, file=sys.stderr))
-        paper = report.load_paper_tables()
-        text = report.condition_tables(result, paper)
-        atomic_write(out / "tables.md", text)
-        if options.figures:
-            report.condition_figures(result, load_episodes(out), out, prefix="")
-    except OSError as e:  # an unwritable run directory, a full disk
-        print(f"error: {one_line(e)}", file=sys.stderr)
-        return 1
-    print(text)
-    print(f"[evaluate] written to {out}", file=sys.stderr)
-    return 0
+    return run_main(Options, argv, evaluate, prog="python -m experiments.evaluate", description=__doc__)
 
 
 if __name__ == "__main__":

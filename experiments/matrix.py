@@ -14,67 +14,80 @@ position MAE/RMSE and velocity-error MAE/RMSE, and the per-seed position MAEs), 
 """
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import sys
 from pathlib import Path
+from typing import Literal, Optional
 
-from uavjax import algorithms
-from uavjax.io import atomic_write, write_json
-from uavjax.report import matrix_csv, matrix_markdown
-from uavjax.suite import DISTURBANCES, discover_policies, evaluate_matrix, references, training_env
+from experiments.cli import run_main
+from uavjax.errors import UsageError
+
+
+@dataclasses.dataclass(kw_only=True)
+class Options:
+    """The evaluation matrix of a run directory: policies × references × disturbances."""
+
+    run: Path
+    """run directory with <algorithm>/seed_<i>/policy/ (a sweep or a training)"""
+    references: Optional[tuple[str, ...]] = None
+    """e.g. spiral/default helix/test (default: every family's default, validation and test)"""
+    disturbances: Optional[tuple[str, ...]] = None
+    """columns of uavjax.suite.DISTURBANCES (default: all): none, action_noise, observation_noise,
+    wind, delay_1, gain_error"""
+    algorithms: Optional[tuple[str, ...]] = None
+    """only these algorithms (default: every one found)"""
+    noise_seeds: int = 5
+    """noise episodes per seed for the random disturbances"""
+    out: Optional[Path] = None
+    """output directory (default DIR/eval/matrix)"""
+    pd_modes: tuple[Literal["observation", "oracle"], ...] = ("observation", "oracle")
+    """PD rows (default both)"""
+    limit: bool = True
+    """the limit row (--no-limit leaves it out)"""
 
 
 def write_outputs(result: dict, out: Path) -> None:
+    from uavjax.io import atomic_write, write_json
+    from uavjax.report import matrix_csv, matrix_markdown
+
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "matrix.md", matrix_markdown(result))
     atomic_write(out / "matrix.csv", matrix_csv(result))
     write_json(out / "matrix.json", result)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m experiments.matrix",
-                                     description=__doc__.split("\n\n")[0])
-    parser.add_argument("--run", type=Path, required=True,
-                        help="run directory with <algorithm>/seed_<i>/policy/ (a sweep or a training)")
-    parser.add_argument("--references", nargs="+", default=None,
-                        help="e.g. spiral/default helix/test (default: every family, default, "
-                             "validation and test)")
-    parser.add_argument("--disturbances", nargs="+", default=None, choices=list(DISTURBANCES),
-                        help="default: all")
-    parser.add_argument("--algorithms", nargs="+", default=None, choices=list(algorithms.names()))
-    parser.add_argument("--noise-seeds", type=int, default=5,
-                        help="noise episodes per seed for the random disturbances")
-    parser.add_argument("--out", type=Path, default=None, help="default DIR/eval/matrix")
-    parser.add_argument("--pd-modes", nargs="*", default=["observation", "oracle"],
-                        choices=["observation", "oracle"], help="PD rows (default both)")
-    parser.add_argument("--no-limit", action="store_true", help="leave out the limit row")
-    args = parser.parse_args(argv)
-    if not args.run.is_dir():
-        print(f"error: --run {args.run}: no such directory", file=sys.stderr)
-        return 2
-    if args.noise_seeds < 1:
-        print("error: --noise-seeds must be >= 1", file=sys.stderr)
-        return 2
-    policies = discover_policies(args.run, args.algorithms)
+def evaluate(options: Options) -> int:
+    from uavjax import algorithms
+    from uavjax.report import matrix_markdown
+    from uavjax.suite import DISTURBANCES, discover_policies, evaluate_matrix, references, training_env
+
+    if not options.run.is_dir():
+        raise UsageError(f"--run {options.run}: no such directory")
+    if options.noise_seeds < 1:
+        raise UsageError(f"--noise-seeds = {options.noise_seeds} is invalid: allowed an integer >= 1")
+    for flag, picked, known in (("--disturbances", options.disturbances, list(DISTURBANCES)),
+                                ("--algorithms", options.algorithms, list(algorithms.names()))):
+        unknown = [x for x in picked or () if x not in known]
+        if unknown:
+            raise UsageError(f"{flag}: unknown {unknown}; known: {known}")
+    policies = discover_policies(options.run, options.algorithms)
     if not policies:
-        print(f"error: no trained policies under {args.run} (expected <algorithm>/seed_<i>/policy/)",
-              file=sys.stderr)
-        return 2
-    try:
-        references(args.references)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        raise UsageError(f"no trained policies under {options.run} (expected <algorithm>/seed_<i>/policy/)")
+    references(options.references)  # an unknown name fails before anything runs
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
-    log(f"[matrix] {sum(len(v) for v in policies.values())} policies under {args.run}")
-    result = evaluate_matrix(policies, training_env(args.run, policies), reference_names=args.references,
-                             disturbance_names=args.disturbances, noise_seeds=args.noise_seeds,
-                             pd_modes=args.pd_modes, limit=not args.no_limit, log=log)
-    out = args.out or args.run / "eval" / "matrix"
+    log(f"[matrix] {sum(len(v) for v in policies.values())} policies under {options.run}")
+    result = evaluate_matrix(policies, training_env(options.run, policies), reference_names=options.references,
+                             disturbance_names=options.disturbances, noise_seeds=options.noise_seeds,
+                             pd_modes=options.pd_modes, limit=options.limit, log=log)
+    out = options.out or options.run / "eval" / "matrix"
     write_outputs(result, out)
     print(matrix_markdown(result))
     log(f"[matrix] {result['seconds']:.1f} s; written to {out}/matrix.md, matrix.csv, matrix.json")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_main(Options, argv, evaluate, prog="python -m experiments.matrix", description=__doc__)
 
 
 if __name__ == "__main__":

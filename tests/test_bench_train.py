@@ -1,9 +1,9 @@
-"""Smoke test of the training benchmark's core measurement (experiments.bench_train) at a tiny size."""
+"""Smoke test of the training benchmark's core measurement (experiments.bench.chunks) at a tiny size."""
 from __future__ import annotations
 
 import math
 
-from experiments.bench_train import bench_chunks, bench_config, chunk_counts
+from experiments.bench.chunks import bench_chunks, bench_config, chunk_counts
 from uavjax.envs.uav_env import EnvConfig
 
 

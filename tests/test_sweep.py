@@ -158,7 +158,7 @@ def test_rerun_does_nothing_new(sweep_dir):
     elapsed = time.perf_counter() - t
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     stage_lines = [line for line in proc.stdout.splitlines() if line.startswith("[sweep ")]
-    assert len(stage_lines) == 10
+    assert len(stage_lines) == 11  # 5 trainings, the expert, 3 evaluations, metrics + figures, report
     assert all("done already" in line for line in stage_lines if "evaluate:" not in line), stage_lines
     assert proc.stdout.count("evaluated already") == 3
     assert _snapshot(sweep_dir) == before  # not a file written or touched
@@ -333,7 +333,8 @@ def test_quickstart_notebook(tmp_path):
 
 # -- the plan (no training) -----------------------------------------------------------------------
 def test_presets_and_overrides():
-    from experiments.sweep import Options, TrainOverrides, make_plan
+    from experiments.flags import TrainFlags
+    from experiments.sweep import Options, make_plan
 
     quick = make_plan(Options())
     assert quick.preset == "quick" and quick.out == Path("runs/quick") and len(quick.seeds) == 4
@@ -353,7 +354,7 @@ def test_presets_and_overrides():
         assert config.env.dt == 0.1 and config.env.episode_steps == 200
     plan = make_plan(Options(algorithms=("td3", "td3_lstm_bc"), seeds=2, episodes=300,
                              out=Path("runs/x"), expert="trained",
-                             train=TrainOverrides(batch_size=128)))
+                             train=TrainFlags(batch_size=128)))
     assert plan.algorithms == ("td3_lstm_bc", "td3")
     assert plan.trained == ("td3", "td3_lstm", "td3_lstm_bc")  # td3_lstm: the expert's source
     assert any("not a multiple" in n for n in plan.notes)

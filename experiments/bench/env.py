@@ -21,7 +21,7 @@ same jitted scan under ``jax.pmap``: the "JAX, N devices" column. Batches that d
 """
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import os
 import platform
 import statistics
@@ -125,24 +125,37 @@ def _rate(batch: int, result: dict) -> tuple[float, float, float]:
             n / max(min(result["cpu"]), 1e-9))
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m experiments.bench env", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--batches", type=int, nargs="+", default=list(DEFAULT_BATCHES))
-    parser.add_argument("--reps", type=int, default=10, help="timed repetitions per cell")
-    parser.add_argument("--unroll", type=int, default=6,
-                        help="lax.scan unroll factor (6 measured fastest at batch 16384, 3-8 within "
-                             "12%%; 1 is 1.7x slower: each unrolled step lets XLA skip the outputs "
-                             "that the next step overwrites)")
-    parser.add_argument("--no-numpy", action="store_true", help="skip the NumPy baseline")
-    parser.add_argument("--devices", type=int, default=os.cpu_count() or 1,
-                        help="XLA CPU devices for the sharded column (default: one per core)")
-    args = parser.parse_args(argv)
+@dataclasses.dataclass(kw_only=True)
+class Options:
+    """Environment steps per second, JAX against plain NumPy."""
+
+    batches: tuple[int, ...] = DEFAULT_BATCHES
+    """batch sizes (vehicles stepped side by side)"""
+    reps: int = 10
+    """timed repetitions per cell"""
+    unroll: int = 6
+    """lax.scan unroll factor (6 measured fastest at batch 16384, 3-8 within 12%; 1 is 1.7x slower:
+    each unrolled step lets XLA skip the outputs that the next step overwrites)"""
+    numpy: bool = True
+    """time the NumPy baseline (--no-numpy skips it)"""
+    devices: int = os.cpu_count() or 1
+    """XLA CPU devices for the sharded column (default: one per core)"""
+
+
+def main(argv: list[str] | None = None) -> int:
+    from experiments.cli import run_main
+
+    return run_main(Options, argv, run, prog="python -m experiments.bench env", description=__doc__)
+
+
+def run(args: Options) -> int:
+    from experiments.cli import default_xla_flags
+    from uavjax.errors import UsageError
+
     if "jax" in sys.modules and args.devices > 1:
-        raise SystemExit("--devices > 1 must be set before jax is imported")
-    flags = os.environ.get("XLA_FLAGS", "")
-    if args.devices > 1 and "xla_force_host_platform_device_count" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={args.devices}"
+        raise UsageError("--devices > 1 must be set before jax is imported")
+    if args.devices > 1:
+        default_xla_flags(f"--xla_force_host_platform_device_count={args.devices}")
 
     import jax
 
@@ -165,7 +178,7 @@ def main(argv: list[str] | None = None) -> None:
             s_cell = f"{s_best:.3g} ({s_med:.3g})"
         else:
             s_best, s_cell = j_best, "-"
-        if args.no_numpy:
+        if not args.numpy:
             n_cell, ratio, s_ratio, n_cpu_cell = "-", "-", "-", "-"
         else:
             n = bench_numpy(batch, args.reps)
@@ -177,7 +190,8 @@ def main(argv: list[str] | None = None) -> None:
               f"| {j_cpu:.3g} "
               f"| {n_cpu_cell} | {j['compile_s']:.2f} | {j['steps']} |", flush=True)
     print(f"\n# load average at end {os.getloadavg()[0]:.2f}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,0 +1,20 @@
+"""The flags generated from the configs (:func:`experiments.cli.config_flags`), shared by the
+command lines: every :class:`~uavjax.config.TrainConfig` and :class:`~uavjax.envs.EnvConfig` field is
+a flag, with the help of its docstring entry, and follows every change of the configs."""
+from __future__ import annotations
+
+from experiments.cli import config_flags
+from uavjax.config import TrainConfig
+from uavjax.envs.uav_env import EnvConfig
+
+EnvOptions = config_flags(EnvConfig, "EnvOptions")
+"""Every EnvConfig field with its default (``experiments.train``)."""
+TrainOptions = config_flags(TrainConfig, "TrainOptions", nested={"env": EnvOptions})
+"""Every TrainConfig field with its default, the task as ``--env.FIELD`` (``experiments.train``)."""
+EnvFlags = config_flags(EnvConfig, "EnvFlags", optional=True, suffix=" (not given: unchanged)")
+"""Every EnvConfig field, optional (the evaluation condition, the sweep's training task)."""
+TrainFlags = config_flags(TrainConfig, "TrainFlags", optional=True, exclude=("algorithm", "episodes", "env"),
+                          suffix=" (for every algorithm; not given: the preset's, else TrainConfig's default)")
+"""Every TrainConfig field but the algorithm, its length and its task, optional (the sweep)."""
+
+__all__ = ["EnvFlags", "EnvOptions", "TrainFlags", "TrainOptions"]
