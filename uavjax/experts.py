@@ -172,11 +172,8 @@ def pd_expert(env_config: EnvConfig, gains=None, name: str = "PD (observation-on
 
 
 def from_policy(policy, name: str | None = None) -> Expert:
-    """A trained policy (a :class:`~uavjax.policy.Policy`, or the path of a saved one) as an expert."""
-    if not hasattr(policy, "functional"):
-        from uavjax.policy import load_policy
-
-        policy = load_policy(policy)
+    """A trained policy (a :class:`~uavjax.policy.Policy`, e.g. from :func:`uavjax.load_policy`) as
+    an expert."""
     return (name or str(policy.path or policy.config.algorithm), *policy.functional())
 
 

@@ -7,13 +7,16 @@ reported apart from the run time), runs behaviour-cloning pre-training, then the
 * between chunks (where :mod:`jax.debug.callback` would be unreliable, NOTES) it updates a tqdm bar,
   checks every flagged round (``RoundLog.nonfinite``), the losses, the evaluation and every array of
   the state for non-finite values and stops with :class:`NonFiniteError` naming the quantity and the
-  round, before anything of that chunk is written (the last good checkpoint stays the latest);
+  round, before anything of that chunk is written (:mod:`uavjax.nonfinite`; the last good checkpoint
+  stays the latest);
 * it writes a checkpoint (:mod:`uavjax.checkpoint`) at every chunk end (and after pre-training);
 * a later call with ``resume=True`` continues from the latest complete checkpoint, bit for bit;
 * the state is donated to the chunk call, so XLA updates the buffers in place instead of holding two
   copies of the replay buffer.
 
-At the end it writes, for each seed ``i``, ``out_dir/<algorithm>/seed_<i>/`` with
+An output directory that cannot be written or holds another run is refused first
+(:mod:`uavjax.run_dir`). At the end it writes, for each seed ``i``, ``out_dir/<name>/seed_<i>/``
+(``name``: the algorithm by default) with
 
 * ``policy/``: the actor (:func:`uavjax.policy.save_policy`, loadable by :func:`uavjax.load_policy`);
 * ``train_log.csv``: one row per round (episodes so far, training return mean/std over the round's
@@ -30,11 +33,8 @@ second run of the same configuration (another output directory, a resume) compil
 from __future__ import annotations
 
 import concurrent.futures
-import csv
 import dataclasses
 import json
-import os
-import shutil
 import sys
 import time
 import warnings
@@ -46,36 +46,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavjax import evaluation, experts
-from uavjax.checkpoint import (Checkpointer, CheckpointError, ConfigMismatchError, config_mismatches,
-                               describe_differences, expert_digest, host_copy)
+from uavjax.checkpoint import Checkpointer, CheckpointError, ConfigMismatchError, expert_digest, host_copy
 from uavjax.config import TrainConfig
 from uavjax.experts import ExpertDataset
 from uavjax.io import atomic_text, to_jsonable
+from uavjax.nonfinite import NonFiniteError, check_finite
 from uavjax.policy import load_policy, save_policy
-from uavjax.trainer import EvalLog, RoundLog, TrainState, make_train
+from uavjax.run_dir import OutputError, check_output_dir, check_run_dir, normalise_seeds, prepare_run_dir
+from uavjax.run_logs import EVAL_FIELDS, append, empty_logs, write_bc_loss_csv, write_round_csv
+from uavjax.trainer import make_train
 from uavjax.validation import is_integer
-
-ROUND_FIELDS = RoundLog._fields
-EVAL_FIELDS = EvalLog._fields
-
-
-class NonFiniteError(RuntimeError):
-    """Training produced a NaN or an infinity; the message names the quantities, seed and round.
-
-    Attributes: ``seed``, ``round`` (0-based, ``None`` after pre-training), ``quantities``,
-    ``last_good_step`` (the checkpoint step that is kept).
-    """
-
-    def __init__(self, message: str, *, seed: int, round: int | None, quantities: Sequence[str],
-                 last_good_step: int | None):
-        super().__init__(message)
-        self.seed, self.round, self.quantities = seed, round, tuple(quantities)
-        self.last_good_step = last_good_step
-
-
-class OutputError(OSError):
-    """The output directory cannot be written (it is under a file, not writable, the disk is full);
-    the message names the path and what was (or was not) kept."""
 
 
 @dataclasses.dataclass
@@ -98,108 +78,6 @@ class TrainingResult:
     checkpoint_seconds: float
     seed_dirs: list[Path]
     metrics: list[dict]
-
-
-# -- validation -----------------------------------------------------------------------------------
-def check_output_dir(path: str | Path) -> Path:
-    """Create ``path`` (with its parents) and prove that a file can be written there, or raise
-    :class:`OutputError` naming it: called before anything is compiled or trained."""
-    path = Path(path)
-    probe = path / f".uavjax-write-test-{os.getpid()}"
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        with open(probe, "wb") as f:
-            f.write(b"ok")
-            f.flush()
-            os.fsync(f.fileno())
-        probe.unlink()
-    except OSError as e:
-        raise OutputError(f"cannot write to the output directory {path} ({type(e).__name__}: "
-                          f"{e.strerror or e}{': ' + str(e.filename) if e.filename else ''})") from None
-    return path
-
-
-def _foreign_outputs(run_dir: Path, config: TrainConfig) -> ConfigMismatchError | None:
-    """The error for the first saved policy under ``run_dir`` trained with another config, if any."""
-    for meta_path in sorted(run_dir.glob("seed_*/policy/policy.json")):
-        try:
-            saved = json.loads(meta_path.read_text())["train_config"]
-        except (OSError, ValueError, KeyError, TypeError):
-            continue  # unreadable or partial: rewritten at the end, never loaded
-        differ, _ = config_mismatches(saved, config)
-        if differ:
-            return ConfigMismatchError(
-                f"{meta_path} was trained with a different config; differing fields: "
-                f"{describe_differences(saved, config.to_dict(), differ, 'saved')}", differ)
-    return None
-
-
-def _find_mismatch(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, seeds,
-                   expert_sha) -> ConfigMismatchError | None:
-    """Why ``run_dir`` holds another run (its latest readable checkpoint or a saved policy), if it does."""
-    for step in reversed(ckpt.steps):
-        try:
-            ckpt.check_same_run(step, config=config, seeds=seeds, expert_sha256=expert_sha)
-            break
-        except ConfigMismatchError as e:
-            return e
-        except CheckpointError:
-            continue  # damaged: the restore skips it too; look at the one before
-    return _foreign_outputs(run_dir, config)
-
-
-def _refusal(run_dir: Path, mismatch: ConfigMismatchError) -> ConfigMismatchError:
-    return ConfigMismatchError(
-        f"{run_dir} holds another run, not overwritten: {mismatch}; use another output directory, "
-        "or overwrite it (overwrite=True; --overwrite on the command line)", mismatch.fields)
-
-
-def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequence[int],
-                  name: str | None = None) -> None:
-    """Raise :class:`~uavjax.checkpoint.ConfigMismatchError` if ``out_dir/<name>/`` (default name:
-    the algorithm) holds a run of another config or other seeds (what :func:`run_training` refuses
-    without ``overwrite``); for a command line to call before it collects expert data or compiles.
-    Creates nothing."""
-    run_dir = Path(out_dir) / (name or config.algorithm)
-    if (run_dir / "checkpoints").is_dir():
-        with Checkpointer(run_dir / "checkpoints") as ckpt:
-            mismatch = _find_mismatch(ckpt, run_dir, config, normalise_seeds(seeds), None)
-    elif any(run_dir.glob("seed_*")):  # outputs without checkpoints: no Checkpointer (it would create one)
-        mismatch = _foreign_outputs(run_dir, config)
-    else:
-        return
-    if mismatch is not None:
-        raise _refusal(run_dir, mismatch)
-
-
-def _prepare_run_dir(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, seeds, expert_sha, *,
-                     resume: bool, overwrite: bool, progress: bool) -> None:
-    """Refuse a run directory that holds another run (config, seeds or expert data) unless
-    ``overwrite``, which clears it; ``resume=False`` clears a directory of this same run."""
-    mismatch = _find_mismatch(ckpt, run_dir, config, seeds, expert_sha)
-    if mismatch is not None:
-        if not overwrite:
-            raise _refusal(run_dir, mismatch)
-        if progress:
-            print(f"overwriting the run in {run_dir} (it differs in {', '.join(mismatch.fields)})",
-                  file=sys.stderr)
-        ckpt.delete_all()
-        for seed_dir in run_dir.glob("seed_*"):
-            shutil.rmtree(seed_dir)
-    elif not resume and ckpt.steps:
-        ckpt.delete_all()
-
-
-def normalise_seeds(seeds: int | Sequence[int]) -> tuple[int, ...]:
-    """``4`` → ``(0, 1, 2, 3)``; a sequence of distinct integers in [0, 2³¹) stays as it is."""
-    if is_integer(seeds, numpy=True):
-        if seeds < 1:
-            raise ValueError(f"seeds = {seeds!r} is invalid: allowed a count >= 1 or a list of seeds")
-        return tuple(range(int(seeds)))
-    out = tuple(int(s) for s in seeds)
-    if not out or len(set(out)) != len(out) or any(s < 0 or s >= 2**31 for s in out):
-        raise ValueError(f"seeds = {seeds!r} is invalid: allowed distinct integers in [0, 2**31)")
-    return out
 
 
 def seed_keys(seeds: Sequence[int]) -> jax.Array:
@@ -323,117 +201,6 @@ def _policy_evaluator(programs: _Programs, policy):
     return programs.evaluate_policy
 
 
-# -- non-finite checks ----------------------------------------------------------------------------
-_GROUPS = (("agent.actor", "actor parameters"), ("agent.critic", "critic parameters"),
-           ("agent.actor_target", "target actor parameters"),
-           ("agent.critic_target", "target critic parameters"),
-           ("agent.actor_opt", "actor optimiser state"), ("agent.critic_opt", "critic optimiser state"),
-           ("replay", "replay buffer"))
-
-
-def _nonfinite_groups(host_state: TrainState, seed_index: int) -> list[str]:
-    bad = []
-    for attr, name in _GROUPS:
-        sub = host_state
-        for part in attr.split("."):
-            sub = getattr(sub, part)
-        for leaf in jax.tree.leaves(sub):
-            leaf = np.asarray(leaf)
-            if np.issubdtype(leaf.dtype, np.floating) and not np.all(np.isfinite(leaf[seed_index])):
-                bad.append(name)
-                break
-    return bad
-
-
-def _check_finite(host_state, round_logs, eval_log, *, config, seeds, chunk, last_good_step,
-                  checkpoint_dir) -> None:
-    """Raise :class:`NonFiniteError` for the first seed with a non-finite value in this chunk
-    (``round_logs``/``eval_log`` are ``None`` after pre-training)."""
-    for i, seed in enumerate(seeds):
-        quantities = _nonfinite_groups(host_state, i)
-        first_round = None
-        if round_logs is not None:
-            r = {f: np.asarray(getattr(round_logs, f))[i] for f in ROUND_FIELDS}
-            flagged = (r["nonfinite"] > 0) | ~np.isfinite(r["return_mean"]) | ~np.isfinite(r["return_std"])
-            for f, name in (("critic_loss", "critic loss"), ("actor_loss", "actor loss"),
-                            ("q_mean", "mean Q")):
-                inf = np.isinf(r[f])  # NaN means "no update in this round" (warm-up, policy delay)
-                if inf.any():
-                    quantities.append(name)
-                flagged |= inf
-            if (~np.isfinite(r["return_mean"])).any():
-                quantities.append("training return")
-            if flagged.any():
-                first_round = chunk * config.rounds_per_chunk + int(np.argmax(flagged))
-                if not quantities:
-                    quantities.append("a non-finite action, loss or parameter within the round "
-                                      "(RoundLog.nonfinite)")
-            e = {f: np.asarray(getattr(eval_log, f))[i] for f in EVAL_FIELDS}
-            if not all(np.isfinite(v) for v in e.values()):
-                quantities.append("evaluation metrics")
-        if not quantities:
-            continue
-        kept = (f"the last good checkpoint (step {last_good_step}) in {checkpoint_dir} is kept"
-                if last_good_step is not None else "no checkpoint was written")
-        if round_logs is None:
-            where = "after behaviour-cloning pre-training"
-        else:
-            r0 = chunk * config.rounds_per_chunk
-            rnd = first_round if first_round is not None else r0 + config.rounds_per_chunk - 1
-            lo, hi = rnd * config.num_envs, (rnd + 1) * config.num_envs - 1
-            where = (f"in round {rnd} (episodes {lo}-{hi}; chunk {chunk}, rounds {r0}-"
-                     f"{r0 + config.rounds_per_chunk - 1})")
-        raise NonFiniteError(
-            f"non-finite values {where} of seed {seed}: {', '.join(dict.fromkeys(quantities))}; "
-            f"training stopped, {kept}",
-            seed=seed, round=None if round_logs is None else rnd,
-            quantities=list(dict.fromkeys(quantities)), last_good_step=last_good_step)
-
-
-# -- logs -----------------------------------------------------------------------------------------
-def _empty_logs(num_seeds: int) -> dict:
-    return {"bc_loss": [[] for _ in range(num_seeds)],
-            "rounds": {f: [[] for _ in range(num_seeds)] for f in ROUND_FIELDS},
-            "eval": {f: [[] for _ in range(num_seeds)] for f in EVAL_FIELDS}}
-
-
-def _append(logs: dict, round_logs: RoundLog, eval_log: EvalLog) -> None:
-    for f in ROUND_FIELDS:
-        values = np.asarray(getattr(round_logs, f))
-        for i, row in enumerate(logs["rounds"][f]):
-            row.extend(float(v) for v in values[i])
-    for f in EVAL_FIELDS:
-        values = np.asarray(getattr(eval_log, f))
-        for i, row in enumerate(logs["eval"][f]):
-            row.append(float(values[i]))
-
-
-def _fmt(v: float) -> str:
-    return "" if v is None else repr(float(v))
-
-
-def write_round_csv(path: Path, config: TrainConfig, logs: dict, seed_index: int) -> None:
-    """The per-round log of one seed (see the module docstring)."""
-    rounds = logs["rounds"]
-    n = len(rounds["return_mean"][seed_index])
-    with atomic_text(path) as f:
-        w = csv.writer(f)
-        w.writerow(["round", "episodes", "return_mean", "return_std", "critic_loss", "actor_loss",
-                    "q_mean", "nonfinite", "eval_position_mae", "eval_position_rmse",
-                    "eval_velocity_mae", "eval_return"])
-        for r in range(n):
-            row = [r, (r + 1) * config.num_envs]
-            row += [_fmt(rounds[k][seed_index][r]) for k in
-                    ("return_mean", "return_std", "critic_loss", "actor_loss", "q_mean")]
-            row.append(int(rounds["nonfinite"][seed_index][r]))
-            if (r + 1) % config.rounds_per_chunk == 0:
-                c = r // config.rounds_per_chunk
-                row += [_fmt(logs["eval"][k][seed_index][c]) for k in EVAL_FIELDS]
-            else:
-                row += [""] * len(EVAL_FIELDS)
-            w.writerow(row)
-
-
 # -- the driver -----------------------------------------------------------------------------------
 def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str | Path,
                  expert: ExpertDataset | str | Path | None = None, resume: bool = True,
@@ -480,7 +247,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
     S = len(seeds)
 
     with Checkpointer(ckpt_dir, keep=keep_checkpoints) as ckpt:
-        _prepare_run_dir(ckpt, run_dir, config, seeds, expert_sha, resume=resume, overwrite=overwrite,
+        prepare_run_dir(ckpt, run_dir, config, seeds, expert_sha, resume=resume, overwrite=overwrite,
                          progress=progress)
         programs = _program_entry(config, S, expert)
         # Find the checkpoint to resume from first: a config mismatch fails before any compile.
@@ -504,9 +271,9 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
             state, bc_losses = programs.pretrain(state)
             host = jax.tree.map(host_copy, state)
             run_seconds += time.perf_counter() - t
-            logs = _empty_logs(S)
+            logs = empty_logs(S)
             logs["bc_loss"] = np.asarray(bc_losses).tolist()
-            _check_finite(host, None, None, config=config, seeds=seeds, chunk=-1, last_good_step=None,
+            check_finite(host, None, None, config=config, seeds=seeds, chunk=-1, last_good_step=None,
                           checkpoint_dir=ckpt_dir)
             t = time.perf_counter()
             ckpt.save(0, host, config=config, seeds=seeds, logs=logs, expert_sha256=expert_sha)
@@ -528,9 +295,9 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                 host = jax.tree.map(host_copy, state)  # waits for the chunk; no view left behind
                 round_logs, eval_log = jax.device_get((round_logs, eval_log))
                 run_seconds += time.perf_counter() - t
-                _check_finite(host, round_logs, eval_log, config=config, seeds=seeds, chunk=chunk,
+                check_finite(host, round_logs, eval_log, config=config, seeds=seeds, chunk=chunk,
                               last_good_step=ckpt.latest_step, checkpoint_dir=ckpt_dir)
-                _append(logs, round_logs, eval_log)
+                append(logs, round_logs, eval_log)
                 chunk += 1
                 stopping = stop_after_chunks is not None and chunk - start_chunk >= stop_after_chunks
                 if chunk % checkpoint_every == 0 or chunk == config.num_chunks or stopping:
@@ -610,10 +377,7 @@ def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str 
                     metadata={"seed": seed, "episodes": config.episodes, "expert_sha256": expert_sha})
         write_round_csv(seed_dir / "train_log.csv", config, logs, i)
         if logs["bc_loss"] and logs["bc_loss"][i]:
-            with atomic_text(seed_dir / "bc_loss.csv") as f:
-                w = csv.writer(f)
-                w.writerow(["step", "bc_loss"])
-                w.writerows((j, repr(v)) for j, v in enumerate(logs["bc_loss"][i]))
+            write_bc_loss_csv(seed_dir / "bc_loss.csv", logs["bc_loss"][i])
         policy = load_policy(seed_dir / "policy")
         m = jax.device_get(_policy_evaluator(programs, policy)(policy.params))
         metrics = {
@@ -642,6 +406,5 @@ def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str 
         result.metrics.append(metrics)
 
 
-__all__ = ["NonFiniteError", "OutputError", "TrainingResult", "check_output_dir",
-           "check_run_dir",
+__all__ = ["NonFiniteError", "OutputError", "TrainingResult", "check_output_dir", "check_run_dir",
            "clear_cache", "normalise_seeds", "run_training", "seed_keys", "write_round_csv"]

@@ -1,0 +1,99 @@
+"""The non-finite stop: every chunk's logs and every array of the train state are checked between
+chunks, and the first NaN/inf stops the run with :class:`NonFiniteError`, naming the quantity, the
+seed and the round, before anything of that chunk is written (the last good checkpoint stays the
+latest)."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import jax
+import numpy as np
+
+from uavjax.trainer import EvalLog, RoundLog, TrainState
+
+ROUND_FIELDS = RoundLog._fields
+EVAL_FIELDS = EvalLog._fields
+
+
+class NonFiniteError(RuntimeError):
+    """Training produced a NaN or an infinity; the message names the quantities, seed and round.
+
+    Attributes: ``seed``, ``round`` (0-based, ``None`` after pre-training), ``quantities``,
+    ``last_good_step`` (the checkpoint step that is kept).
+    """
+
+    def __init__(self, message: str, *, seed: int, round: int | None, quantities: Sequence[str],
+                 last_good_step: int | None):
+        super().__init__(message)
+        self.seed, self.round, self.quantities = seed, round, tuple(quantities)
+        self.last_good_step = last_good_step
+
+
+# -- the checks ----------------------------------------------------------------------------
+_GROUPS = (("agent.actor", "actor parameters"), ("agent.critic", "critic parameters"),
+           ("agent.actor_target", "target actor parameters"),
+           ("agent.critic_target", "target critic parameters"),
+           ("agent.actor_opt", "actor optimiser state"), ("agent.critic_opt", "critic optimiser state"),
+           ("replay", "replay buffer"))
+
+
+def _nonfinite_groups(host_state: TrainState, seed_index: int) -> list[str]:
+    bad = []
+    for attr, name in _GROUPS:
+        sub = host_state
+        for part in attr.split("."):
+            sub = getattr(sub, part)
+        for leaf in jax.tree.leaves(sub):
+            leaf = np.asarray(leaf)
+            if np.issubdtype(leaf.dtype, np.floating) and not np.all(np.isfinite(leaf[seed_index])):
+                bad.append(name)
+                break
+    return bad
+
+
+def check_finite(host_state, round_logs, eval_log, *, config, seeds, chunk, last_good_step,
+                  checkpoint_dir) -> None:
+    """Raise :class:`NonFiniteError` for the first seed with a non-finite value in this chunk
+    (``round_logs``/``eval_log`` are ``None`` after pre-training)."""
+    for i, seed in enumerate(seeds):
+        quantities = _nonfinite_groups(host_state, i)
+        first_round = None
+        if round_logs is not None:
+            r = {f: np.asarray(getattr(round_logs, f))[i] for f in ROUND_FIELDS}
+            flagged = (r["nonfinite"] > 0) | ~np.isfinite(r["return_mean"]) | ~np.isfinite(r["return_std"])
+            for f, name in (("critic_loss", "critic loss"), ("actor_loss", "actor loss"),
+                            ("q_mean", "mean Q")):
+                inf = np.isinf(r[f])  # NaN means "no update in this round" (warm-up, policy delay)
+                if inf.any():
+                    quantities.append(name)
+                flagged |= inf
+            if (~np.isfinite(r["return_mean"])).any():
+                quantities.append("training return")
+            if flagged.any():
+                first_round = chunk * config.rounds_per_chunk + int(np.argmax(flagged))
+                if not quantities:
+                    quantities.append("a non-finite action, loss or parameter within the round "
+                                      "(RoundLog.nonfinite)")
+            e = {f: np.asarray(getattr(eval_log, f))[i] for f in EVAL_FIELDS}
+            if not all(np.isfinite(v) for v in e.values()):
+                quantities.append("evaluation metrics")
+        if not quantities:
+            continue
+        kept = (f"the last good checkpoint (step {last_good_step}) in {checkpoint_dir} is kept"
+                if last_good_step is not None else "no checkpoint was written")
+        if round_logs is None:
+            where = "after behaviour-cloning pre-training"
+        else:
+            r0 = chunk * config.rounds_per_chunk
+            rnd = first_round if first_round is not None else r0 + config.rounds_per_chunk - 1
+            lo, hi = rnd * config.num_envs, (rnd + 1) * config.num_envs - 1
+            where = (f"in round {rnd} (episodes {lo}-{hi}; chunk {chunk}, rounds {r0}-"
+                     f"{r0 + config.rounds_per_chunk - 1})")
+        raise NonFiniteError(
+            f"non-finite values {where} of seed {seed}: {', '.join(dict.fromkeys(quantities))}; "
+            f"training stopped, {kept}",
+            seed=seed, round=None if round_logs is None else rnd,
+            quantities=list(dict.fromkeys(quantities)), last_good_step=last_good_step)
+
+
+__all__ = ["NonFiniteError", "check_finite"]
