@@ -229,3 +229,20 @@ def test_damaged_or_mismatched_policy_is_refused(fresh, damage, message):
 def test_missing_directory(tmp_path):
     with pytest.raises(FileNotFoundError):
         load_policy(tmp_path / "nothing")
+
+
+def test_load_policy_takes_a_seed_directory(tmp_path):
+    """``uavjax.load_policy`` accepts the seed directory the command lines print
+    (``DIR/<algorithm>/seed_<i>``) as well as its ``policy/`` folder and its ``policy.json``."""
+    config = config_for("td3")
+    seed_dir = tmp_path / "td3" / "seed_0"
+    save_policy(seed_dir / "policy", config, random_params(config), metadata={"seed": 0})
+    obs = observations(1)[0]
+    actions = []
+    for path in (seed_dir, seed_dir / "policy", seed_dir / "policy" / META_FILE, str(seed_dir)):
+        policy = uavjax.load_policy(path)
+        assert policy.path == seed_dir / "policy" and policy.metadata == {"seed": 0}
+        actions.append(policy.act(policy.reset(obs), obs)[0])
+    assert all(np.array_equal(a, actions[0]) for a in actions)
+    with pytest.raises(PolicyError, match="policy.json is missing"):
+        uavjax.load_policy(tmp_path / "td3")  # neither a policy nor a seed directory

@@ -34,6 +34,8 @@ from uavjax.io import atomic_write, bytes_digest, to_jsonable
 FORMAT_VERSION = 1
 PARAMS_FILE = "actor.msgpack"
 META_FILE = "policy.json"
+POLICY_DIR = "policy"
+"""The folder of a seed directory (``DIR/<algorithm>/seed_<i>/``) that holds its policy."""
 
 
 class PolicyError(ValueError):
@@ -112,7 +114,9 @@ def save_policy(path: str | os.PathLike, trainer_config: TrainConfig, actor_para
 
 
 def load_policy(path: str | os.PathLike) -> "Policy":
-    """Load a policy written by :func:`save_policy` (``path``: its directory or its ``policy.json``).
+    """Load a policy written by :func:`save_policy`. ``path`` is its directory, its ``policy.json``,
+    or a seed directory of a run (``DIR/<algorithm>/seed_<i>``, what the command lines print), whose
+    ``policy/`` folder holds it.
 
     Raises ``FileNotFoundError`` if ``path`` does not exist and :class:`PolicyError` if a file is
     missing, damaged (digest mismatch, unreadable JSON or msgpack), disagrees with the network the
@@ -124,6 +128,8 @@ def load_policy(path: str | os.PathLike) -> "Policy":
         path = path.parent
     if not path.exists():
         raise FileNotFoundError(f"no policy at {path}")
+    if not (path / META_FILE).exists() and (path / POLICY_DIR / META_FILE).exists():
+        path = path / POLICY_DIR  # a seed directory of uavjax.runner
     meta_path = path / META_FILE
     try:
         meta = json.loads(meta_path.read_text())
