@@ -18,12 +18,12 @@ from uavjax.envs.uav_env import (
     UAVTrackingEnv,
     make_env,
 )
-from uavjax.envs.wrappers import VectorEnv
+from uavjax.envs.wrappers import ActionWrapper, VectorEnv
 
 register_environment("paper", UAVTrackingEnv)
 
 __all__ = [
-    "ACTION_BOUND", "ACTION_SIZE", "ENV_PRESETS", "EnvConfig", "OBSERVATION_LAYOUT",
+    "ACTION_BOUND", "ACTION_SIZE", "ActionWrapper", "ENV_PRESETS", "EnvConfig", "OBSERVATION_LAYOUT",
     "OBSERVATION_SIZE", "REFERENCES", "Reference", "STATE_SIZE", "UAVState", "UAVTrackingEnv",
     "VectorEnv", "get_reference", "make_env", "register_reference",
 ]

@@ -1,4 +1,5 @@
-"""A batched, auto-resetting form of any uavjax environment.
+"""Wrappers of a uavjax environment: a batched, auto-resetting form, and the base of a wrapper that
+changes the executed action (a disturbance the evaluation suite applies, docs/extending.md).
 
 brax's own ``AutoResetWrapper`` swaps in the state cached at the first reset, so random starts and
 noise keys would repeat every episode. :class:`VectorEnv` instead calls ``reset`` again with a fresh
@@ -62,3 +63,19 @@ class VectorEnv(Wrapper):
         restarted = jax.lax.cond(jnp.any(done), restart, lambda s: s, stepped)
         restarted.info["final_obs"] = stepped.obs
         return restarted
+
+
+class ActionWrapper(Wrapper):
+    """``env`` whose ``step`` executes ``self.action(state, action)`` instead of ``action``.
+
+    Everything else (``reset``, ``reset_to``, ``initial_state``, ``config``, the reference) passes
+    through to the wrapped environment, so the evaluation programs of :mod:`uavjax.suite` run a
+    wrapped environment unchanged. Subclass and define :meth:`action` (pure and jittable; ``state``
+    is the pre-step state, e.g. ``state.info["step"]`` its index).
+    """
+
+    def action(self, state: State, action: jax.Array) -> jax.Array:
+        raise NotImplementedError
+
+    def step(self, state: State, action: jax.Array) -> State:
+        return self.env.step(state, self.action(state, action))

@@ -13,7 +13,7 @@ one compiled program (:func:`uavjax.evaluation.evaluate_episodes`, vmapped).
 from uavjax.suite.conditions import (DEFAULT_NOISE_SEEDS, Condition, condition, condition_name,
                                      limit_note, normal_condition, paper_conditions, paper_key,
                                      steps_for_duration)
-from uavjax.suite.matrix import DISTURBANCES, Disturbance, evaluate_matrix, references
+from uavjax.suite.matrix import DISTURBANCES, Disturbance, evaluate_matrix, references, register_disturbance
 from uavjax.suite.rows import (AXES, QUANTITIES, REFERENCE_LABELS, REFERENCE_ROWS, STATS,
                                evaluate_algorithm, evaluate_condition, evaluate_controller, evaluate_limit, evaluate_pd,
                                evaluate_policies, label, leaves_mean, leaves_std, load_episodes,
@@ -26,5 +26,5 @@ __all__ = [
     "evaluate_algorithm", "evaluate_condition", "evaluate_controller", "evaluate_limit", "evaluate_matrix", "evaluate_pd",
     "evaluate_policies", "evaluation_inputs", "label", "leaves_mean", "leaves_std", "limit_note",
     "load_episodes", "median_seed_index", "normal_condition", "paper_conditions", "paper_key",
-    "references", "same_inputs", "seed_number", "solve_limit", "steps_for_duration", "training_env",
+    "references", "register_disturbance", "same_inputs", "seed_number", "solve_limit", "steps_for_duration", "training_env",
 ]

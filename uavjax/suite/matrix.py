@@ -35,17 +35,22 @@ from uavjax.suite.runs import seed_number
 
 @dataclasses.dataclass(frozen=True)
 class Disturbance:
-    """One column of the matrix: EnvConfig ``overrides`` on the base task."""
+    """One column of the matrix: EnvConfig ``overrides`` on the base task, and optionally ``wrap``, a
+    function of the environment that returns it wrapped (an :class:`~uavjax.envs.ActionWrapper`
+    subclass, for a disturbance that is not an EnvConfig field); ``randomised``: the wrapper draws
+    from the episode's key (then several noise episodes are averaged)."""
 
     name: str
     label: str
     overrides: dict
+    wrap: Callable | None = None
+    randomised: bool = False
 
     @property
     def random(self) -> bool:
         """Whether episodes differ by their key (then several noise episodes are averaged)."""
         o = self.overrides
-        return bool(o.get("action_noise_std") or o.get("observation_noise_std")
+        return bool(self.randomised or o.get("action_noise_std") or o.get("observation_noise_std")
                     or o.get("wind_gust_amplitude") or o.get("action_gain_range"))
 
 
@@ -65,6 +70,15 @@ Observation noise is sensor noise on the vehicle's state (position and velocity 
 and angular velocity 0.005); the target, a known plan, is seen exactly."""
 
 FIGURES: tuple[str, ...] = ("position_mae", "position_rmse", "velocity_mae", "velocity_rmse")
+
+
+def register_disturbance(disturbance: Disturbance) -> Disturbance:
+    """Add a column to :data:`DISTURBANCES` (docs/extending.md); a taken name is an error."""
+    if disturbance.name in DISTURBANCES:
+        raise ValueError(f"a disturbance named {disturbance.name!r} is already registered")
+    EnvConfig().replace(**disturbance.overrides)  # an unknown or bad field fails now, naming it
+    DISTURBANCES[disturbance.name] = disturbance
+    return disturbance
 
 
 def base_env(train_env: EnvConfig) -> EnvConfig:
@@ -104,7 +118,8 @@ class _FixedReference:
         return self.env.step(state, action)
 
 
-def _episode_program(env_config: EnvConfig, make_policy: Callable, batched_params: bool):
+def _episode_program(env_config: EnvConfig, make_policy: Callable, batched_params: bool,
+                     wrap: Callable | None = None):
     """``run(policy_params [S, ...] or None, ref_params [R], keys [E]) -> metrics [S?, R]`` (mean over
     the noise episodes), jitted; ``make_policy(policy_params, ref_params) -> (init, apply)``."""
     import jax
@@ -114,6 +129,8 @@ def _episode_program(env_config: EnvConfig, make_policy: Callable, batched_param
     from uavjax.envs.uav_env import UAVTrackingEnv
 
     env = UAVTrackingEnv(env_config)
+    if wrap is not None:
+        env = wrap(env)
 
     def per_reference(policy_params, ref_params, keys):
         _, m = evaluation.evaluate_episodes(_FixedReference(env, ref_params),
@@ -192,7 +209,7 @@ def evaluate_matrix(policies: dict[str, list[Path]], train_env: EnvConfig, *,
         keys = evaluation.episode_keys(range(noise_seeds if dist.random else 1))
         for alg, (ps, params) in loaded.items():
             t = time.perf_counter()
-            run = _episode_program(env, lambda p, r, tp=ps[0]: tp.functional(p), True)
+            run = _episode_program(env, lambda p, r, tp=ps[0]: tp.functional(p), True, dist.wrap)
             put(alg, dist, _summary(jax.device_get(run(params, ref_params, keys))), lambda j: (slice(None), j))
             log(f"  {dist.name:<18} {label(alg):<12} {len(ps)} seed(s) × {len(refs)} reference(s) × "
                 f"{len(keys)} episode(s): {time.perf_counter() - t:.1f} s")
@@ -201,8 +218,8 @@ def evaluate_matrix(policies: dict[str, list[Path]], train_env: EnvConfig, *,
 
             def make(_, r, mode=mode, env=env):
                 return control.pd_controller(env, mode, reference_params=r if mode == "oracle" else None)
-            put(f"pd_{mode}", dist, _summary(jax.device_get(_episode_program(env, make, False)(None, ref_params, keys))),
-                lambda j: j)
+            program = _episode_program(env, make, False, dist.wrap)
+            put(f"pd_{mode}", dist, _summary(jax.device_get(program(None, ref_params, keys))), lambda j: j)
             log(f"  {dist.name:<18} {label('pd_' + mode):<12} {len(refs)} reference(s): "
                 f"{time.perf_counter() - t:.1f} s")
     if limit:
@@ -220,9 +237,10 @@ def evaluate_matrix(policies: dict[str, list[Path]], train_env: EnvConfig, *,
                      "initial_state": "rest", "noise_seeds": noise_seeds},
             "references": [{"name": n, "family": f, "params": p} for n, f, p in refs],
             "disturbances": [{"name": d.name, "label": d.label, "overrides": d.overrides,
-                              "random": d.random} for d in dists],
+                              "random": d.random, **({"wrapper": getattr(d.wrap, "__name__", str(d.wrap))}
+                                                     if d.wrap else {})} for d in dists],
             "rows": rows, "cells": cells, "seconds": time.perf_counter() - t_start}
 
 
 __all__ = ["DISTURBANCES", "Disturbance", "FIGURES", "base_env", "cell", "evaluate_matrix",
-           "limit_figures", "references"]
+           "limit_figures", "references", "register_disturbance"]
