@@ -16,7 +16,7 @@ disturbance, fixed reference) and prints the SPEC §4 position/velocity MAE and 
 the observation-only PD controller (``uavjax.control``) and the optimal-control limit
 (``uavjax.limit``) of the same task.
 SB3 rescales its tanh actor to the ±5 action box of the env by itself. Expect TD3 from scratch to need
-~10⁵–10⁶ steps on this task (README "Learning results"); the PD row shows what a good tracker reaches.
+~10⁵–10⁶ steps on this task (docs/learning.md); the PD row shows what a good tracker reaches.
 The trained model is saved to ``--save`` (default ``td3_uavjax.zip`` in the working directory).
 """
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The general-tracker study's acceptance table on a hand-made matrix result, and ``--evaluate-only``
-refusing to run without the saved policies (no training here; the training itself is the README's
+refusing to run without the saved policies (no training here; the training itself is docs/studies.md's
 reproducible command)."""
 from __future__ import annotations
 

@@ -48,7 +48,7 @@ Modes
   At the first step there is no velocity estimate (``∇ = ∇² = 0``: the target is taken as still), at
   the second only a first difference (``∇² = 0``).
 
-Measured on the paper's spiral from rest (position MAE overall; see the README/report and
+Measured on the paper's spiral from rest (position MAE overall; see docs/learning.md, the report and
 ``tests/test_control.py``): default gains, dt 0.1: oracle 0.0387 (the L1 optimal-control limit is
 0.0387), observation 0.0398; the linear preset :func:`linear_pd_gains` (no limiter): 0.0399 / 0.0417.
 """
