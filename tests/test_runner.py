@@ -309,13 +309,13 @@ def test_cli_help():
 def test_logs_of_a_checkpoint_older_than_a_round_field_get_empty_cells(tmp_path):
     """A run resumed from a checkpoint written before RoundLog had its counters: the old rounds'
     cells are empty, the later ones filled."""
-    from uavjax.runner import ROUND_FIELDS, _complete_logs, write_round_csv
+    from uavjax.run_logs import ROUND_FIELDS, complete_logs, write_round_csv
 
     config = CONFIG.replace(episodes=8, chunk_rounds=1)  # 2 rounds, 1 per chunk
     old = {f: [[-1.0]] for f in ("return_mean", "return_std", "critic_loss", "actor_loss", "q_mean",
                                  "nonfinite")}
     old["nonfinite"] = [[0.0]]
-    logs = _complete_logs({"bc_loss": [[]], "rounds": old,
+    logs = complete_logs({"bc_loss": [[]], "rounds": old,
                            "eval": {f: [[0.5]] for f in ("position_mae", "position_rmse",
                                                           "velocity_mae", "return_")}})
     assert set(logs["rounds"]) == set(ROUND_FIELDS)

@@ -52,7 +52,7 @@ def _snapshot(root: Path) -> dict[str, float]:
 
 # -- outputs --------------------------------------------------------------------------------------
 def test_every_output_exists(sweep_dir):
-    from experiments.report import FIGURES
+    from uavjax.report import FIGURES
 
     config = json.loads((sweep_dir / "config.json").read_text())
     assert config["preset"] == "smoke" and config["algorithms"] == list(
@@ -116,8 +116,7 @@ def _float_leaves(obj, out):
 
 
 def test_report_numbers_are_those_of_metrics_json(sweep_dir):
-    from experiments.evaluate import fmt
-    from experiments.report import render_report
+    from uavjax.report import fmt, render_report
 
     text = (sweep_dir / "report.md").read_text()
     metrics = json.loads((sweep_dir / "metrics.json").read_text())
@@ -157,7 +156,7 @@ def test_rerun_does_nothing_new(sweep_dir):
     proc = _run(["experiments.sweep", "--preset", "smoke", "--out", str(sweep_dir), "--no-progress"])
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     stage_lines = [line for line in proc.stdout.splitlines() if line.startswith("[sweep ")]
-    assert len(stage_lines) == 10
+    assert len(stage_lines) == 11  # 5 trainings, the expert, 3 evaluations, metrics + figures, report
     assert all("done already" in line for line in stage_lines if "evaluate:" not in line), stage_lines
     assert proc.stdout.count("evaluated already") == 3
     assert _snapshot(sweep_dir) == before  # not a file written or touched
@@ -188,8 +187,9 @@ def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_p
 
     import numpy as np
 
-    from experiments import ablation, general_tracker, sweep
-    from experiments.report import render_report
+    from experiments import sweep
+    from experiments.studies import ablation, args_from_dict, general_tracker
+    from uavjax.report import render_report
 
     out = tmp_path / "smoke"
     shutil.copytree(sweep_dir, out)
@@ -207,7 +207,7 @@ def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_p
     gt = json.loads((out / "general_tracker" / "general_tracker.json").read_text())
     ab = json.loads((out / "ablation" / "ablation.json").read_text())
     assert (out / "general_tracker" / "general_tracker.md").read_text() == general_tracker.render(gt)
-    ab_args = ablation.args_from_dict(ab["args"])
+    ab_args = args_from_dict(ablation.Args, ab["args"])
     assert ab_args.seeds == 2 and ab_args.episodes == 8 and ab_args.experts == ("pd",)
     assert (out / "ablation" / "ablation.md").read_text() == ablation.markdown(ab, ab_args) + "\n"
     for name in ("general_tracker", "ablation"):
@@ -219,9 +219,9 @@ def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_p
     text = (out / "report.md").read_text()
     metrics = json.loads((out / "metrics.json").read_text())
     assert text.startswith(render_report(metrics))
-    assert text == render_report(metrics, {"general_tracker": gt, "ablation": ab})
-    gt_title = "## Extra study: a general tracker (issue 5)"
-    ab_title = "## Extra study: does the online phase improve on its expert? (issue 7 ablation)"
+    assert text == render_report(metrics, [general_tracker.section(gt), ablation.section(ab)])
+    gt_title = "## Extra study: a general tracker"
+    ab_title = "## Extra study: does the online phase improve on its expert?"
     assert text.count(gt_title) == 1 and text.count(ab_title) == 1
     gt_section = text.split(gt_title)[1].split(ab_title)[0]
     ab_section = text.split(ab_title)[1]
@@ -330,7 +330,8 @@ def test_quickstart_notebook(tmp_path):
 
 # -- the plan (no training) -----------------------------------------------------------------------
 def test_presets_and_overrides():
-    from experiments.sweep import Options, TrainOverrides, make_plan
+    from experiments.flags import TrainFlags
+    from experiments.sweep import Options, make_plan
 
     quick = make_plan(Options())
     assert quick.preset == "quick" and quick.out == Path("runs/quick") and len(quick.seeds) == 4
@@ -350,7 +351,7 @@ def test_presets_and_overrides():
         assert config.env.dt == 0.1 and config.env.episode_steps == 200
     plan = make_plan(Options(algorithms=("td3", "td3_lstm_bc"), seeds=2, episodes=300,
                              out=Path("runs/x"), expert="trained",
-                             train=TrainOverrides(batch_size=128)))
+                             train=TrainFlags(batch_size=128)))
     assert plan.algorithms == ("td3_lstm_bc", "td3")
     assert plan.trained == ("td3", "td3_lstm", "td3_lstm_bc")  # td3_lstm: the expert's source
     assert any("not a multiple" in n for n in plan.notes)

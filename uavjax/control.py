@@ -48,7 +48,7 @@ Modes
   At the first step there is no velocity estimate (``∇ = ∇² = 0``: the target is taken as still), at
   the second only a first difference (``∇² = 0``).
 
-Measured on the paper's spiral from rest (position MAE overall; see the README/report and
+Measured on the paper's spiral from rest (position MAE overall; see docs/learning.md, the report and
 ``tests/test_control.py``): default gains, dt 0.1: oracle 0.0387 (the L1 optimal-control limit is
 0.0387), observation 0.0398; the linear preset :func:`linear_pd_gains` (no limiter): 0.0399 / 0.0417.
 """
@@ -245,8 +245,9 @@ def evaluate_policy(
     The episodes run on a fresh ``UAVTrackingEnv(config)`` (an env passed in contributes only its
     ``config``; wrappers are not used).
 
-    Runs ``num_episodes`` episodes (keys split from ``seed``; they differ only where the config is
-    random: noise, random starts) in one compiled program and returns the metrics of
+    Runs ``num_episodes`` episodes, keyed ``PRNGKey(seed) … PRNGKey(seed + num_episodes - 1)`` (the
+    one key convention of :func:`uavjax.evaluation.episode_keys`; they differ only where the config
+    is random: noise, random starts), in one compiled program and returns the metrics of
     :func:`uavjax.evaluation.episode_metrics` averaged over the episodes, as Python floats, in the
     layout of :func:`uavjax.metrics.tracking_metrics` plus ``"return"``.
     """
@@ -254,11 +255,11 @@ def evaluate_policy(
     if overrides:
         config = config.replace(**overrides)
     env = UAVTrackingEnv(config)
-    keys = jax.random.split(jax.random.PRNGKey(seed), num_episodes)
+    keys = evaluation.episode_keys(range(seed, seed + num_episodes))
 
     @jax.jit
     def run(keys):
-        episodes = jax.vmap(lambda k: evaluation.rollout(env, init, apply, k))(keys)
-        return jax.tree.map(lambda m: jnp.mean(m, axis=0), evaluation.episode_metrics(episodes))
+        _, metrics = evaluation.evaluate_episodes(env, lambda _: (init, apply), None, keys)
+        return jax.tree.map(lambda m: jnp.mean(m, axis=0), metrics)
 
     return metrics_lib.to_floats(run(keys))

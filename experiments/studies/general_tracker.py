@@ -1,5 +1,5 @@
 """One general tracker: a TD3-LSTM-BC policy trained on a distribution of references and starts, tested
-on references it never saw. ``python -m experiments.general_tracker [--out runs/general_tracker]``
+on references it never saw. ``python -m experiments.studies.general_tracker [--out runs/general_tracker]``
 
 1. Expert data: the observation-only PD controller (:func:`uavjax.control.pd_controller`, it needs
    nothing but the observation, so it tracks any reference) rolled out on the training distribution
@@ -9,7 +9,7 @@ on references it never saw. ``python -m experiments.general_tracker [--out runs/
    and labelled with the controller's clean actions (DAgger-style). Saved as ``OUT/expert/expert.npz``.
 2. Training: :func:`uavjax.runner.run_training` of ``td3_lstm_bc`` on :data:`TRAIN_ENV` (behaviour
    cloning, then the TD3+BC-regularised online phase), ``OUT/td3_lstm_bc/seed_<i>/``.
-3. Evaluation (:func:`experiments.matrix.evaluate_matrix`, no disturbance, from rest, dt 0.1, 200
+3. Evaluation (:func:`uavjax.suite.evaluate_matrix`, no disturbance, from rest, dt 0.1, 200
    steps): every family's ``test``, ``validation`` and ``default`` reference
    (:data:`uavjax.envs.reference_distribution.EVALUATION_REFERENCES`), the policy (mean ± std over
    seeds) beside the observation-only PD, the oracle PD and the optimal-control limit. The
@@ -28,72 +28,115 @@ exist, one per seed, trained with the configuration the arguments describe).
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
+from typing import Annotated, Optional
 
-from experiments.evaluate import env_dict
+import tyro
+
+from experiments.studies import args_dict
 from uavjax.envs.uav_env import EnvConfig
+from uavjax.errors import UsageError
+from uavjax.io import atomic_write, read_json, write_json
 
+NAME = "general_tracker"
 TRAIN_ENV = EnvConfig(trajectory="mixture", reference_distribution="train", initial_state="random_offset")
 """The training task: the mixture family drawn per episode, random starts (±1 m, ±0.5 m/s)."""
 
 
-def collect_expert(out: Path, episodes: int, noise: float, seed: int, log=print):
-    """The PD expert dataset on :data:`TRAIN_ENV` (reused from ``out/expert/expert.npz`` if it was
-    collected with the same settings)."""
-    import jax
-    import jax.numpy as jnp
+@dataclasses.dataclass(frozen=True)
+class Args:
+    """The general tracker's arguments (the defaults are the measured study)."""
 
-    from uavjax import control, experts
-    from uavjax.envs.uav_env import UAVTrackingEnv
-    from uavjax.experts import ExpertDataset
+    seeds: int = 2
+    """seeds, trained side by side"""
+    episodes: int = 128
+    """online training episodes per seed"""
+    bc_steps: int = 60000
+    """behaviour-cloning updates"""
+    bc_batch_size: int = 256
+    """behaviour-cloning batch"""
+    bc_lr: float = 3e-4
+    """behaviour-cloning learning rate"""
+    lstm_size: int = 64
+    """LSTM state size of the actor"""
+    actor_hidden: tuple[int, ...] = (128, 128)
+    """the actor head's layer sizes"""
+    expert_episodes: int = 512
+    """PD-expert episodes on the training distribution (half from rest, half from random starts)"""
+    expert_noise: float = 0.5
+    """std of the Gaussian execution noise of the expert episodes (m/s²); labels stay clean"""
+    expert_seed: int = 0
+    """key of the expert collection"""
+    tolerance: float = 1.5
+    """acceptance: the policy's overall position MAE at most this many times the observation-only
+    PD's on every test reference"""
+    references: Optional[tuple[str, ...]] = None
+    """evaluation references (default: every family's test, then validation, then default reference),
+    e.g. spiral/test helix/default"""
+
+
+def train_config(args: Args):
+    """The study's :class:`~uavjax.config.TrainConfig`."""
+    from uavjax.config import TrainConfig
+
+    return TrainConfig(algorithm="td3_lstm_bc", env=TRAIN_ENV, episodes=args.episodes,
+                       bc_steps=args.bc_steps, bc_batch_size=args.bc_batch_size, bc_lr=args.bc_lr,
+                       lstm_size=args.lstm_size, actor_hidden=tuple(args.actor_hidden),
+                       chunk_rounds=max(1, min(4, args.episodes // 32)))
+
+
+def reference_names(args: Args) -> list[str]:
+    """The evaluated references (:class:`UsageError` for an unknown one)."""
+    from uavjax import suite
+
+    names = [n for n, _, _ in suite.references()]
+    if args.references is None:
+        return [n for kind in ("test", "validation", "default") for n in names if n.endswith("/" + kind)]
+    unknown = [n for n in args.references if n not in names]
+    if unknown:
+        raise UsageError(f"--references: unknown {unknown}; known: {names}")
+    return list(args.references)
+
+
+def describe(args: Args) -> str:
+    return (f"study general_tracker: TD3-LSTM-BC on the reference distribution, {args.seeds} seed(s) x "
+            f"{args.episodes} episodes after {args.bc_steps} BC updates on {args.expert_episodes} "
+            "PD-expert episodes")
+
+
+def collect_expert(out: Path, episodes: int, noise: float, seed: int, log=print):
+    """The PD expert dataset on :data:`TRAIN_ENV` (:func:`uavjax.experts.build`; reused from
+    ``out/expert/expert.npz`` if it was collected with the same settings)."""
+    from uavjax import experts
 
     path = out / "expert" / "expert.npz"
     wanted = {"source": "pd_controller(mode='observation')", "reference_distribution": "train",
               "episodes": episodes, "execution_noise_std": noise, "seed": seed,
-              "env": env_dict(TRAIN_ENV)}
-    if path.exists():
-        try:
-            dataset = experts.load(path)
-            if all(dataset.metadata.get(k) == v for k, v in wanted.items()):
-                log(f"[general] expert: reusing {path}")
-                return dataset
-        except ValueError:
-            pass
+              "env": TRAIN_ENV.to_dict()}
     t = time.perf_counter()
-    init, apply = control.pd_controller(TRAIN_ENV.evaluation_config(), "observation")
-    parts = []
-    for i, start in enumerate(("rest", "random_offset")):
-        n = episodes // 2 + (episodes % 2 if i == 0 else 0)
-        env = UAVTrackingEnv(TRAIN_ENV.replace(initial_state=start))
-        parts.append(experts.collect(env, init, apply, jax.random.PRNGKey(seed * 1000 + i), n,
-                                     execution_noise_std=noise))
-    dataset = ExpertDataset(jnp.concatenate([p.observations for p in parts]),
-                            jnp.concatenate([p.actions for p in parts]),
-                            {**wanted, "description": f"observation-only PD on the training distribution: "
-                             f"{episodes} episodes (half from rest, half from random starts), executed "
-                             f"with noise σ {noise:g} m/s², clean labels"})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    experts.save(dataset, path)
-    log(f"[general] expert: {episodes} episodes in {time.perf_counter() - t:.1f} s -> {path}")
-    return experts.load(path)
+    dataset, reused = experts.load_or_build(path, wanted, lambda: experts.build(
+        TRAIN_ENV, [experts.pd_expert(TRAIN_ENV)], episodes, execution_noise_std=noise, seed=seed,
+        description="the observation-only PD controller on the training distribution"))
+    log(f"[general] expert: reusing {path}" if reused else
+        f"[general] expert: {episodes} episodes in {time.perf_counter() - t:.1f} s -> {path}")
+    return dataset
 
 
 def _training_time(out: Path, result) -> dict:
     """Compile and run seconds of the training, kept in ``OUT/training_time.json`` (a later call that
     only re-evaluates a finished run keeps the original figures; a resumed one adds its own)."""
     path = out / "training_time.json"
-    old = json.loads(path.read_text()) if path.exists() else None
+    old = read_json(path)
     if result.run_seconds == 0 and result.compile_seconds == 0 and old is not None:
         return old
     timing = {"compile": result.compile_seconds, "run": result.run_seconds}
     if old is not None and result.resumed_from is not None:
         timing = {k: timing[k] + old.get(k, 0.0) for k in timing}
-    path.write_text(json.dumps(timing))
+    write_json(path, timing, indent=None)
     return timing
 
 
@@ -158,41 +201,50 @@ def _saved_policies_problem(dirs: list[Path], config, seeds: int) -> str | None:
     return None
 
 
-def parser() -> argparse.ArgumentParser:
-    """The command line (``experiments.sweep`` resolves its ``--studies general_tracker`` sizes with it)."""
-    p = argparse.ArgumentParser(prog="python -m experiments.general_tracker",
-                                description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=Path("runs/general_tracker"))
-    p.add_argument("--seeds", type=int, default=2)
-    p.add_argument("--episodes", type=int, default=128, help="online training episodes per seed")
-    p.add_argument("--bc-steps", type=int, default=60000, help="behaviour-cloning updates")
-    p.add_argument("--bc-batch-size", type=int, default=256)
-    p.add_argument("--bc-lr", type=float, default=3e-4)
-    p.add_argument("--lstm-size", type=int, default=64)
-    p.add_argument("--actor-hidden", type=int, nargs="+", default=[128, 128])
-    p.add_argument("--expert-episodes", type=int, default=512)
-    p.add_argument("--expert-noise", type=float, default=0.5)
-    p.add_argument("--expert-seed", type=int, default=0)
-    p.add_argument("--tolerance", type=float, default=1.5)
-    p.add_argument("--references", nargs="+", default=None, metavar="NAME",
-                   help="evaluation references (default: every family's test, then validation, then "
-                        "default reference), e.g. spiral/test helix/default")
-    p.add_argument("--no-resume", action="store_true", help="start the training over")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace a training of another configuration in OUT/td3_lstm_bc/")
-    p.add_argument("--evaluate-only", action="store_true",
-                   help="no expert collection and no training: evaluate the saved policies of "
-                        "OUT/td3_lstm_bc/seed_<i>/policy (checked against this configuration)")
-    return p
+def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, evaluate_only: bool = False,
+        log=print) -> dict:
+    """Expert, training and evaluation into ``out`` (see the module docstring); returns the data of
+    ``out/general_tracker.json``. ``evaluate_only``: evaluate the saved policies, no expert and no
+    training (a :class:`UsageError` if they are not the ones these arguments describe)."""
+    from uavjax import suite
 
+    out = Path(out)
+    names = reference_names(args)
+    config = train_config(args)
+    if evaluate_only:
+        policies = suite.discover_policies(out, ["td3_lstm_bc"])
+        problem = _saved_policies_problem(policies.get("td3_lstm_bc", []), config, args.seeds)
+        timing = read_json(out / "training_time.json")
+        if problem is None and timing is None:
+            problem = f"{out / 'training_time.json'} is missing"
+        if problem is not None:
+            raise UsageError(f"--evaluate-only: {problem}")
+        seeds = list(range(args.seeds))
+        this_call = "not retrained: evaluation only"
+    else:
+        from uavjax.runner import run_training
 
-RUN_FLAGS = ("out", "no_resume", "overwrite", "evaluate_only")
-"""The arguments that say where and how to run, not what the study is (left out of its ``args``)."""
-
-
-def study_args(namespace: argparse.Namespace) -> dict:
-    """The arguments that define the study (every one but :data:`RUN_FLAGS`), JSON-ready."""
-    return {k: v for k, v in vars(namespace).items() if k not in RUN_FLAGS}
+        expert = collect_expert(out, args.expert_episodes, args.expert_noise, args.expert_seed, log)
+        t = time.perf_counter()
+        result = run_training(config, args.seeds, out, expert=expert, resume=resume, overwrite=overwrite)
+        if not result.complete:
+            raise RuntimeError("the general tracker's training did not complete")
+        timing = _training_time(out, result)
+        seeds = list(result.seeds)
+        this_call = f"this call {time.perf_counter() - t:.0f} s"
+        policies = suite.discover_policies(out, ["td3_lstm_bc"])
+    res = suite.evaluate_matrix(policies, TRAIN_ENV, reference_names=names, disturbance_names=["none"],
+                                log=log)
+    lines = acceptance(res, tolerance=args.tolerance)
+    judged = [line for line in lines if line["set"] == ACCEPTANCE_SET]
+    ok = bool(judged) and all(line["passes"] and line["held_out"] for line in judged)
+    data = json.loads(json.dumps(
+        {"config": config.to_dict(), "args": args_dict(args), "seeds": seeds, "timing_seconds": timing,
+         "this_call": this_call, "acceptance_set": ACCEPTANCE_SET, "lines": lines, "accepted": ok,
+         "matrix": res}, default=str))
+    atomic_write(out / "general_tracker.md", render(data))
+    write_json(out / "general_tracker.json", data)
+    return data
 
 
 def summary(data: dict) -> str:
@@ -226,69 +278,53 @@ def render(data: dict) -> str:
     return summary(data) + "\n\n" + results(data)
 
 
+def section(data: dict) -> str:
+    """The report section of the general-tracker study, from its ``general_tracker.json``."""
+    return "\n".join([
+        "## Extra study: a general tracker",
+        "",
+        "One TD3-LSTM-BC policy trained on a distribution of references and random starts (the "
+        "`mixture` family, held-out parameter intervals left out) instead of the paper's single "
+        "spiral, then scored on references it never saw: each family's `test` reference (fixed "
+        "before any evaluation, never tuned on; the acceptance is judged there), its `validation` "
+        "one (the training settings were tuned on these) and its default. The ratio is the policy's "
+        "overall position MAE over the observation-only PD controller's (its expert), accepted at ≤ "
+        f"{data['args']['tolerance']:g}×; the oracle PD and the optimal-control limit are beside it. "
+        "Rendered from `general_tracker/general_tracker.json` (the study's arguments are under "
+        "`args` there). "
+        + summary(data),
+        "",
+        results(data),
+    ])
+
+
+@dataclasses.dataclass(kw_only=True)
+class Options:
+    """Train one general tracker and score it on held-out references."""
+
+    out: Path = Path("runs/general_tracker")
+    """output directory (expert data, training, results)"""
+    resume: bool = True
+    """continue the training from its latest checkpoint (--no-resume starts over)"""
+    overwrite: bool = False
+    """replace a training of another configuration in OUT/td3_lstm_bc/"""
+    evaluate_only: bool = False
+    """no expert collection and no training: evaluate the saved policies of OUT/td3_lstm_bc/seed_<i>/policy
+    (checked against this configuration)"""
+    args: Annotated[Args, tyro.conf.arg(name="")] = dataclasses.field(default_factory=Args)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    from experiments.cli import run_main
 
-    from experiments import matrix
-    from uavjax.config import TrainConfig
+    def body(options: Options) -> int:
+        data = run(options.args, options.out, resume=options.resume, overwrite=options.overwrite,
+                   evaluate_only=options.evaluate_only, log=lambda s: print(s, file=sys.stderr))
+        print(render(data))
+        return 0
 
-    log = lambda s: print(s, file=sys.stderr)  # noqa: E731
-    out = args.out
-    names = [n for n, _, _ in matrix.references()]
-    if args.references is None:
-        names = [n for kind in ("test", "validation", "default") for n in names if n.endswith("/" + kind)]
-    else:
-        unknown = [n for n in args.references if n not in names]
-        if unknown:
-            log(f"[general] --references: unknown {unknown}; known: {names}")
-            return 2
-        names = list(args.references)
-    config = TrainConfig(algorithm="td3_lstm_bc", env=TRAIN_ENV, episodes=args.episodes,
-                         bc_steps=args.bc_steps, bc_batch_size=args.bc_batch_size, bc_lr=args.bc_lr,
-                         lstm_size=args.lstm_size, actor_hidden=tuple(args.actor_hidden),
-                         chunk_rounds=max(1, min(4, args.episodes // 32)))
-    if args.evaluate_only:
-        policies = matrix.discover_policies(out, ["td3_lstm_bc"])
-        problem = _saved_policies_problem(policies.get("td3_lstm_bc", []), config, args.seeds)
-        timing_path = out / "training_time.json"
-        if problem is None and not timing_path.exists():
-            problem = f"{timing_path} is missing"
-        if problem is not None:
-            log(f"[general] --evaluate-only: {problem}")
-            return 2
-        seeds = list(range(args.seeds))
-        timing = json.loads(timing_path.read_text())
-        this_call = "not retrained: evaluation only"
-    else:
-        from uavjax.runner import run_training
-
-        expert = collect_expert(out, args.expert_episodes, args.expert_noise, args.expert_seed, log)
-        t = time.perf_counter()
-        result = run_training(config, args.seeds, out, expert=expert, resume=not args.no_resume,
-                              overwrite=args.overwrite)
-        wall = time.perf_counter() - t
-        if not result.complete:
-            log("[general] training did not complete")
-            return 1
-        timing = _training_time(out, result)
-        seeds = list(result.seeds)
-        this_call = f"this call {wall:.0f} s"
-        policies = matrix.discover_policies(out, ["td3_lstm_bc"])
-
-    res = matrix.evaluate_matrix(policies, TRAIN_ENV, reference_names=names, disturbance_names=["none"],
-                                 log=log)
-    lines = acceptance(res, tolerance=args.tolerance)
-    judged = [line for line in lines if line["set"] == ACCEPTANCE_SET]
-    ok = bool(judged) and all(line["passes"] and line["held_out"] for line in judged)
-    data = json.loads(json.dumps(
-        {"config": config.to_dict(), "args": study_args(args), "seeds": seeds, "timing_seconds": timing,
-         "this_call": this_call, "acceptance_set": ACCEPTANCE_SET, "lines": lines, "accepted": ok,
-         "matrix": res}, default=str))
-    text = render(data)
-    (out / "general_tracker.md").write_text(text)
-    (out / "general_tracker.json").write_text(json.dumps(data, indent=1))
-    print(text)
-    return 0
+    return run_main(Options, argv, body, prog="python -m experiments.studies.general_tracker",
+                    description=__doc__)
 
 
 if __name__ == "__main__":
