@@ -74,6 +74,90 @@ class MLPActor(nn.Module):
         return ACTION_BOUND * jnp.tanh(pre)
 
 
+# -- the LSTM ---------------------------------------------------------------------------------------
+# The equations are flax's ``nn.OptimizedLSTMCell`` (gate order i, f, g, o; zero initial state):
+#     i = σ(W_ii x + W_hi h + b_hi)    f = σ(W_if x + W_hf h + b_hf)
+#     g = tanh(W_ig x + W_hg h + b_hg) o = σ(W_io x + W_ho h + b_ho)
+#     c' = f ⊙ c + i ⊙ g               h' = o ⊙ tanh(c')
+# and the parameters are stored exactly as ``nn.RNN(nn.OptimizedLSTMCell(H))`` stores them
+# (``rnn/cell/{ii,if,ig,io}/kernel``, ``rnn/cell/{hi,hf,hg,ho}/{kernel,bias}``, same initialisers and
+# RNG paths), so policies and checkpoints saved with that module load and act unchanged.
+# What differs is the program (measured on the 2-core CPU, BC step of batch 256, k = 8, H = 32):
+# ``nn.RNN`` is a ``lax.scan``, a while loop of small kernels per frame (two matmuls, the gates,
+# dynamic slices and carry copies) whose gradient is a second loop that stacks every step's
+# residuals. k is static and small, so here the loop is unrolled in Python: per frame one input
+# matmul and one fused 4-gate ``(N, H) × (H, 4H)`` matmul, none for the first frame (h = c = 0), and
+# XLA fuses each step's element-wise work. That cuts the BC step's CPU time by about a quarter;
+# what remains is arithmetic (≈ 61 MFLOP per BC step for the LSTM, 8× the 64-64 MLP actor's).
+# Projecting all k frames in one ``(N·k, d) × (d, 4H)`` matmul is no faster forward and slower
+# backward: XLA CPU then computes its kernel gradient from a transposed copy of the stacked gate
+# gradients (≈ 2× the per-frame kernels' cost).
+
+
+class _GateKernel(nn.Module):
+    """The parameters of one ``nn.Dense`` (``kernel``, optional ``bias``), without its computation."""
+
+    features: int
+    use_bias: bool
+    kernel_init: nn.initializers.Initializer
+
+    @nn.compact
+    def __call__(self, fan_in: int) -> tuple[jax.Array, jax.Array | None]:
+        kernel = self.param("kernel", self.kernel_init, (fan_in, self.features), jnp.float32)
+        if not self.use_bias:
+            return kernel, None
+        return kernel, self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+
+
+class _LSTMCellParams(nn.Module):
+    """``OptimizedLSTMCell``'s parameters, fused: ``W_x [d, 4H]``, ``W_h [H, 4H]``, ``b [4H]`` (i, f, g, o)."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, fan_in: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+        w_x, w_h, b = [], [], []
+        for gate in "ifgo":  # the order OptimizedLSTMCell creates them in
+            w_x.append(_GateKernel(self.features, False, nn.initializers.lecun_normal(),
+                                   name=f"i{gate}")(fan_in)[0])
+            kernel, bias = _GateKernel(self.features, True, nn.initializers.orthogonal(),
+                                       name=f"h{gate}")(self.features)
+            w_h.append(kernel)
+            b.append(bias)
+        return jnp.concatenate(w_x, -1), jnp.concatenate(w_h, -1), jnp.concatenate(b, -1)
+
+
+def lstm_last_hidden(w_x: jax.Array, w_h: jax.Array, b: jax.Array, x: jax.Array) -> jax.Array:
+    """``h_k`` of the LSTM above run over ``x [N, k, d]`` from ``h = c = 0``; fused parameters
+    ``w_x [d, 4H]``, ``w_h [H, 4H]``, ``b [4H]`` in gate order i, f, g, o. Returns ``[N, H]``."""
+    hidden = w_h.shape[0]
+    if (x.ndim != 3 or w_x.shape != (x.shape[-1], 4 * hidden) or w_h.shape != (hidden, 4 * hidden)
+            or b.shape != (4 * hidden,)):
+        raise ValueError(f"lstm_last_hidden: x {x.shape}, w_x {w_x.shape}, w_h {w_h.shape}, b {b.shape}"
+                         f" (expected x [N, k, d], w_x [d, 4H], w_h [H, 4H], b [4H])")
+    h = c = None
+    for t in range(x.shape[1]):
+        z = x[:, t] @ w_x + b
+        if h is not None:
+            z = z + h @ w_h
+        i, f, g, o = jnp.split(z, 4, axis=-1)
+        i, f, g, o = jax.nn.sigmoid(i), jax.nn.sigmoid(f), jnp.tanh(g), jax.nn.sigmoid(o)
+        c = i * g if c is None else f * c + i * g
+        h = o * jnp.tanh(c)
+    return h
+
+
+class LSTMEncoder(nn.Module):
+    """``[N, k, d] -> [N, H]``: the last hidden state of an LSTM over the k frames (see above)."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        w_x, w_h, b = _LSTMCellParams(self.features, name="cell")(x.shape[-1])
+        return lstm_last_hidden(w_x, w_h, b, x)
+
+
 class LSTMActor(nn.Module):
     """The paper's LSTM actor: an LSTM over the window's frames, its last hidden state ``h_t`` into an
     MLP head, ``5·tanh`` out. :meth:`encode` gives ``h_t`` (the paper's critic input)."""
@@ -84,14 +168,14 @@ class LSTMActor(nn.Module):
     dt: float = 0.1
 
     def setup(self):
-        self.rnn = nn.RNN(nn.OptimizedLSTMCell(self.lstm_size))
+        self.rnn = LSTMEncoder(self.lstm_size)
         self.head = MLP(self.hidden, ACTION_SIZE, self.last_layer_scale)
 
     def encode(self, window: jax.Array) -> jax.Array:
         x = frame_features(window, self.dt)
         lead = x.shape[:-2]
         x = x.reshape((-1,) + x.shape[-2:])
-        h = self.rnn(x)[:, -1, :]
+        h = self.rnn(x)
         return h.reshape(lead + (self.lstm_size,))
 
     def __call__(self, window: jax.Array) -> jax.Array:
