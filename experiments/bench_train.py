@@ -426,6 +426,18 @@ def main(argv: list[str] | None = None) -> None:
           f"{d['actor_updates']}). Rates are from the best chunk [median chunk]; a chunk includes one "
           f"{cfg0.env.episode_steps}-step evaluation episode per seed.")
 
+    if "td3" in chunk_results:
+        # Issue #13's yardstick: what one critic update (with its share of actor updates and
+        # acting) costs against td3's, both from this run's interleaved chunks.
+        print("\n## Time per critic update relative to td3 (same run, same seed count)\n")
+        rows = []
+        for name, rs in chunk_results.items():
+            for r in rs:
+                ref_r = _by(chunk_results["td3"], r["seeds"])
+                rows.append([_label(r), str(r["seeds"]), f"{ref_r['critic_ups'] / r['critic_ups']:.2f}",
+                             f"{ref_r['critic_ups_median'] / r['critic_ups_median']:.2f}"])
+        print(_table(["algorithm", "seeds", "best chunks", "median chunks"], rows))
+
     if "td3_lstm/actor_features" in chunk_results:
         print("\n## td3_lstm: critic_input own vs actor_features (same interleaved run)\n")
         own, feat = chunk_results["td3_lstm"], chunk_results["td3_lstm/actor_features"]
