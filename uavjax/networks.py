@@ -82,16 +82,16 @@ class MLPActor(nn.Module):
 # and the parameters are stored exactly as ``nn.RNN(nn.OptimizedLSTMCell(H))`` stores them
 # (``rnn/cell/{ii,if,ig,io}/kernel``, ``rnn/cell/{hi,hf,hg,ho}/{kernel,bias}``, same initialisers and
 # RNG paths), so policies and checkpoints saved with that module load and act unchanged.
-# What differs is the program (measured on the 2-core CPU, BC step of batch 256, k = 8, H = 32):
-# ``nn.RNN`` is a ``lax.scan``, a while loop of small kernels per frame (two matmuls, the gates,
-# dynamic slices and carry copies) whose gradient is a second loop that stacks every step's
-# residuals. k is static and small, so here the loop is unrolled in Python: per frame one input
-# matmul and one fused 4-gate ``(N, H) × (H, 4H)`` matmul, none for the first frame (h = c = 0), and
-# XLA fuses each step's element-wise work. That cuts the BC step's CPU time by about a quarter;
-# what remains is arithmetic (≈ 61 MFLOP per BC step for the LSTM, 8× the 64-64 MLP actor's).
+# What differs is the program. ``nn.RNN`` is a ``lax.scan``: a while loop of small kernels per frame
+# (two matmuls, the gates, dynamic slices, carry copies) whose gradient is a second loop that stacks
+# every step's residuals. k is static and small, so here the loop is unrolled in Python: per frame one
+# input matmul and one fused 4-gate ``(N, H) × (H, 4H)`` matmul (none for the first frame, where
+# h = c = 0), and XLA fuses each step's element-wise work. On the 2-core CPU (one core, batch 256,
+# k = 8, H = 32) that takes a BC step from 1.85 to 1.45 ms; what remains is arithmetic: ≈ 66 MFLOP per
+# BC step with the head, 8× the 64-64 MLP actor's, run at ~0.8× the MLP's FLOP rate.
 # Projecting all k frames in one ``(N·k, d) × (d, 4H)`` matmul is no faster forward and slower
-# backward: XLA CPU then computes its kernel gradient from a transposed copy of the stacked gate
-# gradients (≈ 2× the per-frame kernels' cost).
+# backward: XLA CPU then takes the kernel gradient from a transposed copy of the stacked gate
+# gradients. Hand-written backward passes (``jax.custom_vjp``) were slower than autodiff of this loop.
 
 
 class _GateKernel(nn.Module):
