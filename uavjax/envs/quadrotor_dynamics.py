@@ -1,0 +1,312 @@
+"""Rigid-body quadrotor: four lagged motor thrusts, attitude dynamics, gravity (issue 14).
+
+State ``x = (p, v, q, ω, f)``: world-frame position (m) and velocity (m/s), the unit quaternion
+``q = (w, x, y, z)`` (Hamilton, scalar first) rotating body to world, the body rates ``ω`` (rad/s) and
+the four motor thrusts ``f`` (N). Frames: world z up, gravity ``-g e₃``; body z along the thrust.
+The equations (``d`` an external force in N, held over a step; ``M`` the body moment)::
+
+    ṗ = v
+    m v̇ = R(q) e₃ Σᵢ fᵢ - m g e₃ + d
+    q̇ = ½ q ⊗ (0, ω)
+    J ω̇ = M - ω × J ω,            J = diag(Jx, Jy, Jz)
+    ḟᵢ = (clip(f_cmd,ᵢ, 0, f_max,ᵢ) - fᵢ) / τ_m
+
+X-layout allocation, motors numbered clockwise from the front right seen from above (body x forward,
+y left, arm offset ``a`` per axis, torque/thrust ratio ``κ``)::
+
+    motor  position       spin   yaw reaction
+      1    (+a, -a, 0)    CCW      -κ f₁
+      2    (-a, -a, 0)    CW       +κ f₂
+      3    (-a, +a, 0)    CCW      -κ f₃
+      4    (+a, +a, 0)    CW       +κ f₄
+
+so ``M = Σ rᵢ × (0, 0, fᵢ) + (0, 0, Σ sᵢ κ fᵢ)``: ``Mx = a(-f₁ - f₂ + f₃ + f₄)``,
+``My = a(-f₁ + f₂ + f₃ - f₄)``, ``Mz = κ(-f₁ + f₂ - f₃ + f₄)`` (:data:`ALLOCATION`, rows T, Mx, My,
+Mz). A rotor spinning counter-clockwise pushes the body clockwise, hence ``sᵢ = -1`` for CCW. Rotor
+gyroscopic and drag terms are left out (second order for a 30 g vehicle at these speeds).
+
+Integration: classical RK4 with the command and ``d`` held (zero-order hold), ``substeps`` RK4 steps
+per call, the quaternion renormalised after each. The command is clipped once per call, so nothing
+inside a step is discontinuous and RK4 keeps its order. Everything is written per scalar component
+(no (3,)-vector algebra): under ``jax.vmap`` each component is one contiguous batch array, which XLA's
+CPU backend vectorises; 3-vector cross products and matrix products along a minor axis of size 3 do
+not. Pure functions: they jit, vmap and differentiate.
+
+Default physical parameters (Crazyflie 2.x, :class:`QuadParams`):
+  * mass 0.030 kg (RotorPy, ``rotorpy/vehicles/crazyflie_params.py``);
+  * inertia diag(16.6, 16.7, 29.3)·10⁻⁶ kg m² (Crazyflie firmware ``controller_lee.c``, after
+    J. Förster, *System identification of the Crazyflie 2.0*, ETH 2015: 16.57, 16.66, 29.26);
+  * arm 0.0325 m per axis (crazyflow's Crazyflie model: 0.046 m to the centre over √2);
+  * f_max 0.15 N per motor (thrust/weight = 4·0.15/(0.03·9.81) ≈ 2.04);
+  * κ 0.006 m, yaw moment per newton of thrust (Learning to Fly / RLtools Crazyflie model);
+  * τ_m 0.07 s, first-order motor lag (RotorPy's measured value).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+GRAVITY = 9.81
+"""m/s² (the Crazyflie firmware's value)."""
+
+MASS = 0.030
+INERTIA = (16.6e-6, 16.7e-6, 29.3e-6)
+ARM = 0.0325
+MAX_THRUST = 0.15
+TORQUE_RATIO = 0.006
+MOTOR_TIME_CONSTANT = 0.07
+
+NUM_MOTORS = 4
+STATE_SIZE = 17
+"""``p (3), v (3), q (4), ω (3), f (4)``."""
+
+# Rows T, Mx, My, Mz of the allocation ``[T, M] = A(a, κ) f``; see the module docstring.
+_X_SIGNS = np.array([[1, 1, 1, 1], [-1, -1, 1, 1], [-1, 1, 1, -1], [-1, 1, -1, 1]], np.float64)
+
+
+def allocation_matrix(arm: float = ARM, torque_ratio: float = TORQUE_RATIO) -> np.ndarray:
+    """The 4x4 X-layout allocation ``[T, Mx, My, Mz] = A f`` (float64 numpy; static)."""
+    return _X_SIGNS * np.array([[1.0], [arm], [arm], [torque_ratio]])
+
+
+def mixer_matrix(arm: float = ARM, torque_ratio: float = TORQUE_RATIO) -> np.ndarray:
+    """``A⁻¹``: motor thrusts from ``[T, Mx, My, Mz]``. The rows of ``A`` are orthogonal, so
+    ``A⁻¹ = Aᵀ diag(1/4, 1/(4a²), 1/(4a²), 1/(4κ²))``."""
+    a = allocation_matrix(arm, torque_ratio)
+    return a.T / np.sum(a * a, axis=1)
+
+
+@struct.dataclass
+class QuadParams:
+    """Physical parameters of one vehicle; float32 leaves, so they can be drawn per episode.
+
+    Attributes:
+      mass: m, kg.
+      inertia: (3,) diagonal of J, kg m².
+      max_thrust: (4,) f_max per motor, N.
+      motor_time_constant: τ_m, s.
+      arm: a, m (motor offset along body x and y).
+      torque_ratio: κ, m (yaw moment per newton of thrust).
+      gravity: g, m/s².
+    """
+
+    mass: jax.Array
+    inertia: jax.Array
+    max_thrust: jax.Array
+    motor_time_constant: jax.Array
+    arm: jax.Array
+    torque_ratio: jax.Array
+    gravity: jax.Array
+
+    @classmethod
+    def create(cls, mass=MASS, inertia=INERTIA, max_thrust=MAX_THRUST,
+               motor_time_constant=MOTOR_TIME_CONSTANT, arm=ARM, torque_ratio=TORQUE_RATIO,
+               gravity=GRAVITY) -> "QuadParams":
+        """Parameters from numbers (``max_thrust`` one number for all motors or four)."""
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        return cls(mass=f32(mass), inertia=jnp.broadcast_to(f32(inertia), (3,)),
+                   max_thrust=jnp.broadcast_to(f32(max_thrust), (NUM_MOTORS,)),
+                   motor_time_constant=f32(motor_time_constant), arm=f32(arm),
+                   torque_ratio=f32(torque_ratio), gravity=f32(gravity))
+
+    def hover_thrust(self) -> jax.Array:
+        """``m g / 4``, N per motor."""
+        return self.mass * self.gravity / NUM_MOTORS
+
+
+@struct.dataclass
+class QuadState:
+    """Physical state of one vehicle (leading batch axes allowed).
+
+    Attributes:
+      position: (3,) p, m, world frame (z up).
+      velocity: (3,) v, m/s, world frame.
+      quaternion: (4,) q = (w, x, y, z), unit, body → world.
+      body_rate: (3,) ω, rad/s, body frame.
+      thrust: (4,) motor thrusts f, N.
+    """
+
+    position: jax.Array
+    velocity: jax.Array
+    quaternion: jax.Array
+    body_rate: jax.Array
+    thrust: jax.Array
+
+    @classmethod
+    def hover(cls, position=(0.0, 0.0, 0.0), thrust: jax.Array | float = 0.0) -> "QuadState":
+        """Level and at rest at ``position`` with every motor at ``thrust`` N."""
+        zeros = jnp.zeros(3, jnp.float32)
+        return cls(position=jnp.asarray(position, jnp.float32), velocity=zeros,
+                   quaternion=jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32), body_rate=zeros,
+                   thrust=jnp.broadcast_to(jnp.asarray(thrust, jnp.float32), (NUM_MOTORS,)))
+
+    def as_vector(self) -> jax.Array:
+        """The 17 numbers ``[p, v, q, ω, f]`` along the last axis."""
+        return jnp.concatenate([self.position, self.velocity, self.quaternion, self.body_rate,
+                                self.thrust], axis=-1)
+
+    @classmethod
+    def from_vector(cls, x: jax.Array) -> "QuadState":
+        """Inverse of :meth:`as_vector`."""
+        return cls(x[..., 0:3], x[..., 3:6], x[..., 6:10], x[..., 10:13], x[..., 13:17])
+
+
+def assemble(*components: jax.Array) -> jax.Array:
+    """Stack scalar (batch-shaped) components along a new last axis.
+
+    Built as a chain of selects on the axis index (as ``references.stack``): ``jnp.stack`` along the
+    minor axis compiles on CPU to a concatenation with transposes of the batch."""
+    parts = [jnp.asarray(c)[..., None] for c in components]
+    axis = jnp.arange(len(parts))
+    out = parts[-1]
+    for i in range(len(parts) - 2, -1, -1):
+        out = jnp.where(axis == i, parts[i], out)
+    return out
+
+
+def rotation_components(qw, qx, qy, qz):
+    """The nine entries ``R[i][j]`` (row-major tuple) of the rotation of a unit quaternion."""
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    return (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))
+
+
+def rotation_matrix(quaternion: jax.Array) -> jax.Array:
+    """``(..., 3, 3)`` rotation (body → world) of unit quaternions ``(..., 4)`` = (w, x, y, z)."""
+    q = jnp.asarray(quaternion)
+    r = rotation_components(q[..., 0], q[..., 1], q[..., 2], q[..., 3])
+    return jnp.stack(r, axis=-1).reshape(q.shape[:-1] + (3, 3))
+
+
+def quaternion_from_rotation(r: jax.Array) -> jax.Array:
+    """Unit quaternion ``(..., 4)`` (w ≥ 0) of rotation matrices ``(..., 3, 3)``.
+
+    Shepperd's method: of the four candidate formulas take the one whose pivot (``1 + tr R`` or
+    ``1 + 2R_ii - tr R``) is largest, so the square root never sees a number near 0."""
+    r = jnp.asarray(r, jnp.float32)
+    r00, r11, r22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
+    trace = r00 + r11 + r22
+    pivots = jnp.stack([1 + trace, 1 + 2 * r00 - trace, 1 + 2 * r11 - trace, 1 + 2 * r22 - trace], -1)
+    k = jnp.argmax(pivots, axis=-1)
+    s = 2 * jnp.sqrt(jnp.max(pivots, axis=-1))
+    a, b = r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0]
+    c = r[..., 1, 0] - r[..., 0, 1]
+    d, e, f = r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1]
+    candidates = jnp.stack([
+        jnp.stack([s / 4, a / s, b / s, c / s], -1),
+        jnp.stack([a / s, s / 4, d / s, e / s], -1),
+        jnp.stack([b / s, d / s, s / 4, f / s], -1),
+        jnp.stack([c / s, e / s, f / s, s / 4], -1)], -2)
+    q = jnp.take_along_axis(candidates, k[..., None, None], axis=-2)[..., 0, :]
+    q = q * jnp.where(q[..., :1] < 0, -1.0, 1.0)
+    return q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _derivative(y, f_cmd, inv_mass, inertia, inv_inertia, inv_tau, arm, kappa, gravity, force):
+    """Time derivative of the state tuple ``y`` (17 scalar components), command held."""
+    (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, f1, f2, f3, f4) = y
+    jx, jy, jz = inertia
+    thrust = f1 + f2 + f3 + f4
+    # Third column of R(q): the body z axis in the world frame.
+    b3x = 2 * (qx * qz + qw * qy)
+    b3y = 2 * (qy * qz - qw * qx)
+    b3z = 1 - 2 * (qx * qx + qy * qy)
+    ax = (thrust * b3x + force[0]) * inv_mass
+    ay = (thrust * b3y + force[1]) * inv_mass
+    az = (thrust * b3z + force[2]) * inv_mass - gravity
+    dqw = -0.5 * (qx * wx + qy * wy + qz * wz)
+    dqx = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dqy = 0.5 * (qw * wy + qz * wx - qx * wz)
+    dqz = 0.5 * (qw * wz + qx * wy - qy * wx)
+    # Pairs summed before the difference: a symmetric pattern (a pure yaw command) then gives
+    # exactly zero roll and pitch moments in floating point.
+    mx = arm * ((f3 + f4) - (f1 + f2))
+    my = arm * ((f2 + f3) - (f1 + f4))
+    mz = kappa * ((f2 + f4) - (f1 + f3))
+    dwx = (mx - (jz - jy) * wy * wz) * inv_inertia[0]
+    dwy = (my - (jx - jz) * wz * wx) * inv_inertia[1]
+    dwz = (mz - (jy - jx) * wx * wy) * inv_inertia[2]
+    df = tuple((c - f) * inv_tau for c, f in zip(f_cmd, (f1, f2, f3, f4)))
+    return (vx, vy, vz, ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz) + df
+
+
+def components(state: QuadState) -> tuple[jax.Array, ...]:
+    """The 17 scalar components of ``state`` (each of the batch shape)."""
+    return tuple(x[..., i] for x in (state.position, state.velocity, state.quaternion,
+                                    state.body_rate, state.thrust) for i in range(x.shape[-1]))
+
+
+def from_components(y) -> QuadState:
+    """Inverse of :func:`components`."""
+    return QuadState(position=assemble(*y[0:3]), velocity=assemble(*y[3:6]),
+                     quaternion=assemble(*y[6:10]), body_rate=assemble(*y[10:13]),
+                     thrust=assemble(*y[13:17]))
+
+
+def step_components(y, thrust_command, params: QuadParams, dt, substeps: int = 1,
+                    external_force=(0.0, 0.0, 0.0), materialize=None):
+    """:func:`step` on the 17-tuple of scalar components (see :func:`components`).
+
+    ``materialize``, if given, is applied to every per-vehicle constant derived from ``params``
+    (1/m, J, 1/J, 1/τ, f_max per motor) before use: the environment passes a function that puts each
+    into its own buffer, so that batched (randomised) parameters are divided and sliced once per
+    step rather than in every kernel that reads them."""
+    keep = (lambda x: x) if materialize is None else materialize
+    f_max = [keep(params.max_thrust[..., i]) for i in range(NUM_MOTORS)]
+    f_cmd = tuple(jnp.clip(thrust_command[i], 0.0, f_max[i]) for i in range(NUM_MOTORS))
+    inertia = tuple(keep(params.inertia[..., i]) for i in range(3))
+    consts = dict(inv_mass=keep(1.0 / params.mass), inertia=inertia,
+                  inv_inertia=tuple(keep(1.0 / j) for j in inertia),
+                  inv_tau=keep(1.0 / params.motor_time_constant), arm=params.arm,
+                  kappa=params.torque_ratio, gravity=params.gravity, force=external_force)
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = _derivative(y, f_cmd, **consts)
+        k2 = _derivative(tuple(a + 0.5 * h * b for a, b in zip(y, k1)), f_cmd, **consts)
+        k3 = _derivative(tuple(a + 0.5 * h * b for a, b in zip(y, k2)), f_cmd, **consts)
+        k4 = _derivative(tuple(a + h * b for a, b in zip(y, k3)), f_cmd, **consts)
+        y = tuple(a + (h / 6) * (b1 + 2 * b2 + 2 * b3 + b4)
+                  for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4))
+        qw, qx, qy, qz = y[6:10]
+        inv_norm = jax.lax.rsqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        y = y[:6] + (qw * inv_norm, qx * inv_norm, qy * inv_norm, qz * inv_norm) + y[10:]
+    return y
+
+
+def step(state: QuadState, thrust_command: jax.Array, params: QuadParams, dt: float,
+         substeps: int = 1, external_force: jax.Array | None = None) -> QuadState:
+    """Advance by ``dt`` s: ``substeps`` RK4 steps of ``dt/substeps``, command and force held.
+
+    Args:
+      state: the current :class:`QuadState`.
+      thrust_command: ``(4,)`` commanded motor thrusts, N; clipped to ``[0, f_max]`` here (once per
+        call). Must be finite (the environment sanitises actions).
+      params: :class:`QuadParams` (may be traced: drawn per episode).
+      dt: step length, s.
+      substeps: RK4 steps per call (static).
+      external_force: optional ``(3,)`` world-frame force d, N.
+    """
+    if not (isinstance(substeps, int) and substeps >= 1):
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    force = (0.0, 0.0, 0.0) if external_force is None else tuple(
+        external_force[..., i] for i in range(3))
+    command = tuple(thrust_command[..., i] for i in range(NUM_MOTORS))
+    return from_components(step_components(components(state), command, params, dt, substeps, force))
+
+
+def angular_momentum(state: QuadState, params: QuadParams) -> jax.Array:
+    """World-frame angular momentum ``R J ω`` (kg m²/s), conserved when no moment acts."""
+    r = rotation_matrix(state.quaternion)
+    return jnp.einsum("...ij,...j->...i", r, params.inertia * state.body_rate)
+
+
+__all__ = ["ARM", "GRAVITY", "INERTIA", "MASS", "MAX_THRUST", "MOTOR_TIME_CONSTANT", "NUM_MOTORS",
+           "QuadParams", "QuadState", "STATE_SIZE", "TORQUE_RATIO", "allocation_matrix",
+           "angular_momentum", "assemble", "components", "from_components", "mixer_matrix",
+           "quaternion_from_rotation", "rotation_components", "rotation_matrix", "step",
+           "step_components"]
