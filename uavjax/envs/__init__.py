@@ -16,14 +16,30 @@ from uavjax.envs.uav_env import (
     OBSERVATION_SIZE,
     EnvConfig,
     UAVTrackingEnv,
-    make_env,
+    make_env as _make_paper_env,
 )
+from uavjax.envs.quadrotor import QUADROTOR_PRESETS, QuadrotorEnv, make_quadrotor_env
+from uavjax.envs.quadrotor_config import QuadrotorConfig
 from uavjax.envs.wrappers import VectorEnv
 
 register_environment("paper", UAVTrackingEnv)
+register_environment("quadrotor", QuadrotorEnv)
+
+
+def make_env(name: str = "paper", **overrides):
+    """The environment preset ``name`` with config fields overridden: ``"paper"`` (the paper's model,
+    :class:`EnvConfig` fields, e.g. ``make_env("paper", dt=0.05, episode_steps=400)``) or
+    ``"quadrotor"`` / ``"quadrotor_randomized"`` (the rigid-body quadrotor, :class:`QuadrotorConfig`
+    fields, e.g. ``make_env("quadrotor", trajectory="circle")``)."""
+    if name in QUADROTOR_PRESETS:
+        return make_quadrotor_env(name, **overrides)
+    if name not in ENV_PRESETS:
+        raise ValueError(f"unknown environment {name!r}; known environments: "
+                         f"{sorted([*ENV_PRESETS, *QUADROTOR_PRESETS])}")
+    return _make_paper_env(name, **overrides)
 
 __all__ = [
     "ACTION_BOUND", "ACTION_SIZE", "ENV_PRESETS", "EnvConfig", "OBSERVATION_LAYOUT",
-    "OBSERVATION_SIZE", "REFERENCES", "Reference", "STATE_SIZE", "UAVState", "UAVTrackingEnv",
+    "OBSERVATION_SIZE", "QUADROTOR_PRESETS", "QuadrotorConfig", "QuadrotorEnv", "REFERENCES", "Reference", "STATE_SIZE", "UAVState", "UAVTrackingEnv",
     "VectorEnv", "get_reference", "make_env", "register_reference",
 ]

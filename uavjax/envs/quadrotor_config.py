@@ -1,0 +1,258 @@
+"""Configuration of the quadrotor tracking task (:class:`QuadrotorConfig`), validated at construction."""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Mapping
+
+from uavjax.envs import quadrotor_dynamics as qd
+from uavjax.envs import quadrotor_references as qref
+from uavjax.errors import ConfigError
+
+INITIAL_STATES: tuple[str, ...] = ("reference", "random")
+REFERENCE_DISTRIBUTIONS: tuple[str, ...] = ("none", "train")
+
+
+def _check(ok: bool, field: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"QuadrotorConfig.{field} = {value!r} is invalid: allowed {allowed}")
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class QuadrotorConfig:
+    """Everything that defines one quadrotor tracking task. Validated at construction; static under
+    ``jit`` (a changed field compiles a new program).
+
+    Time and episode:
+      dt: policy step, s (default 0.01: 100 Hz).
+      substeps: RK4 steps per policy step (default 1; ``docs/quadrotor.md`` measures the error).
+      episode_steps: N, steps per episode (time limit; a truncation). Default 1000 (10 s).
+
+    Reference (:mod:`uavjax.envs.quadrotor_references`):
+      trajectory: family name (``hover``, ``circle``, ``helix``, ``figure8``).
+      trajectory_params: overrides of that family's parameters (mapping or ``(name, value)`` pairs).
+      reference_distribution: ``"none"`` (the reference above) or ``"train"`` (family and parameters
+        drawn at every reset from ``TRAINING_DISTRIBUTION``; ``trajectory`` is then ignored).
+      preview_steps: look-ahead times of the observation's reference offsets, in steps (≥ 1).
+
+    Vehicle, nominal values (Crazyflie 2.x; sources in :mod:`uavjax.envs.quadrotor_dynamics`). The
+    controllers are given these; the simulated vehicle draws its own around them:
+      mass (kg), inertia (3 numbers, kg m²), arm (m), max_thrust (N per motor), torque_ratio κ (m),
+      motor_time_constant τ_m (s), gravity (m/s²).
+
+    Randomisation, per episode (relative half-widths s ∈ [0, 1): value = nominal·(1 + U[-s, s])):
+      mass_spread; inertia_spread (each axis drawn apart); max_thrust_spread (each motor drawn
+      apart); motor_time_constant_spread.
+
+    External force on the body (world frame, N):
+      external_force: constant ``(x, y, z)``.
+      force_noise_std: stationary std σ of an Ornstein–Uhlenbeck force per axis, drawn per step:
+        ``d' = ρ d + σ √(1 - ρ²) ε``, ``ρ = exp(-dt / force_noise_correlation_time)`` (0 s: white
+        noise, ρ = 0); the episode starts from a stationary draw. 0 switches it off.
+      force_noise_correlation_time: s, ≥ 0.
+
+    Start (``initial_state``):
+      ``"reference"``: on the reference at t = 0: its position and velocity, the attitude and body
+        rates that its acceleration and jerk require (yaw 0, Lee's construction), motors at the
+        thrust that acceleration needs for the vehicle's own mass.
+      ``"random"``: that state perturbed by uniform draws of half-width initial_position_range (m,
+        per axis), initial_velocity_range (m/s), initial_tilt_range (rad, per component of a
+        rotation vector applied in the body frame) and initial_rate_range (rad/s).
+
+    Cost of a step (``reward = -cost``; position error first), on the post-step state and target:
+      ``position_weight·|e_p|² + velocity_weight·|e_v|² + attitude_weight·(1 - b₃·b̂₃,ref)``
+      ``+ yaw_weight·(1 - cos ψ) + action_rate_weight·|u_t - u_{t-1}|²``, where ``b̂₃,ref`` is the
+      thrust direction the reference's acceleration needs, ``ψ`` the yaw (z-y-x) angle, ``u`` the
+      normalised motor commands. A termination adds ``-termination_penalty``.
+
+    Ends:
+      max_position_error: the episode terminates when ``|e_p|`` exceeds it (m).
+      ground_height: ... or when the vehicle's z falls below it (m).
+
+    Observation:
+      privileged_observation: append the critic's extras (true motor thrusts, the drawn parameters,
+        the external force; ``PRIVILEGED_LAYOUT``) to the observation. An actor reads the first
+        ``ACTOR_OBSERVATION_SIZE`` numbers only.
+    """
+
+    dt: float = 0.01
+    substeps: int = 1
+    episode_steps: int = 1000
+    trajectory: str = "figure8"
+    trajectory_params: Any = ()
+    reference_distribution: str = "none"
+    preview_steps: tuple[int, ...] = (5, 10, 20, 30)
+    mass: float = qd.MASS
+    inertia: tuple[float, float, float] = qd.INERTIA
+    arm: float = qd.ARM
+    max_thrust: float = qd.MAX_THRUST
+    torque_ratio: float = qd.TORQUE_RATIO
+    motor_time_constant: float = qd.MOTOR_TIME_CONSTANT
+    gravity: float = qd.GRAVITY
+    mass_spread: float = 0.0
+    inertia_spread: float = 0.0
+    max_thrust_spread: float = 0.0
+    motor_time_constant_spread: float = 0.0
+    external_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    force_noise_std: float = 0.0
+    force_noise_correlation_time: float = 0.0
+    initial_state: str = "reference"
+    initial_position_range: float = 0.1
+    initial_velocity_range: float = 0.2
+    initial_tilt_range: float = 0.1
+    initial_rate_range: float = 0.5
+    position_weight: float = 1.0
+    velocity_weight: float = 0.05
+    attitude_weight: float = 0.02
+    yaw_weight: float = 0.02
+    action_rate_weight: float = 0.01
+    termination_penalty: float = 10.0
+    max_position_error: float = 1.0
+    ground_height: float = 0.0
+    privileged_observation: bool = False
+
+    def __post_init__(self):
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
+        params = self.trajectory_params
+        try:
+            if isinstance(params, Mapping):
+                params = tuple(sorted(params.items()))
+            params = tuple((str(k), float(v)) for k, v in params)
+        except (TypeError, ValueError):
+            params = None
+        _check(params is not None and all(math.isfinite(v) for _, v in params), "trajectory_params",
+               self.trajectory_params, "a mapping of parameter names to finite numbers, or "
+               "(name, number) pairs")
+        set_("trajectory_params", params)
+        _check(isinstance(self.trajectory, str) and self.trajectory in qref.QUADROTOR_REFERENCES,
+               "trajectory", self.trajectory, f"one of {sorted(qref.QUADROTOR_REFERENCES)}")
+        try:
+            qref.get_family(self.trajectory).params(dict(params))
+        except ValueError as e:
+            _check(False, "trajectory_params", dict(params), f"the parameters of "
+                   f"{self.trajectory!r} in range ({e})")
+        _check(self.reference_distribution in REFERENCE_DISTRIBUTIONS, "reference_distribution",
+               self.reference_distribution, f"one of {REFERENCE_DISTRIBUTIONS}")
+        _check(self.initial_state in INITIAL_STATES, "initial_state", self.initial_state,
+               f"one of {INITIAL_STATES}")
+        for name in ("substeps", "episode_steps"):
+            value = getattr(self, name)
+            _check(isinstance(value, int) and not isinstance(value, bool) and value >= 1, name, value,
+                   "an integer >= 1")
+        steps = self.preview_steps
+        ok = isinstance(steps, (tuple, list)) and all(
+            isinstance(k, int) and not isinstance(k, bool) and k >= 1 for k in steps)
+        _check(ok, "preview_steps", steps, "a tuple of integers >= 1 (steps ahead; may be empty)")
+        set_("preview_steps", tuple(steps))
+        # name: (strictly positive?, unit); None: any finite number
+        scalars = {
+            "dt": (True, "s"), "mass": (True, "kg"), "arm": (True, "m"),
+            "max_thrust": (True, "N per motor"), "torque_ratio": (True, "m"),
+            "motor_time_constant": (True, "s"), "gravity": (False, "m/s²"),
+            "force_noise_std": (False, "N"), "force_noise_correlation_time": (False, "s"),
+            "initial_position_range": (False, "m"), "initial_velocity_range": (False, "m/s"),
+            "initial_tilt_range": (False, "rad"), "initial_rate_range": (False, "rad/s"),
+            "position_weight": (False, "1/m²"), "velocity_weight": (False, "s²/m²"),
+            "attitude_weight": (False, ""), "yaw_weight": (False, ""),
+            "action_rate_weight": (False, ""), "termination_penalty": (False, ""),
+            "max_position_error": (True, "m"), "ground_height": None,
+        }
+        for name, rule in scalars.items():
+            value = getattr(self, name)
+            if rule is None:
+                _check(_number(value), name, value, "a finite number (m)")
+            else:
+                strict, unit = rule
+                ok = _number(value) and (value > 0 if strict else value >= 0)
+                _check(ok, name, value, f"a finite number {'>' if strict else '>='} 0"
+                       + (f" ({unit})" if unit else ""))
+            set_(name, float(value))
+        for name in ("mass_spread", "inertia_spread", "max_thrust_spread",
+                     "motor_time_constant_spread"):
+            value = getattr(self, name)
+            _check(_number(value) and 0 <= value < 1, name, value,
+                   "a number in [0, 1) (relative half-width of the uniform draw)")
+            set_(name, float(value))
+        for name, allowed in (("inertia", "3 finite numbers > 0 (kg m²)"),
+                              ("external_force", "3 finite numbers (N, x y z)")):
+            value = getattr(self, name)
+            ok = isinstance(value, (tuple, list)) and len(value) == 3 and all(map(_number, value))
+            ok = ok and (name != "inertia" or all(v > 0 for v in value))
+            _check(ok, name, value, allowed)
+            set_(name, tuple(float(v) for v in value))
+        _check(isinstance(self.privileged_observation, bool), "privileged_observation",
+               self.privileged_observation, "True or False")
+        hover_thrust = self.mass * self.gravity / qd.NUM_MOTORS
+        _check(self.max_thrust > hover_thrust, "max_thrust", self.max_thrust,
+               f"> the hover thrust m g / 4 = {hover_thrust:.4g} N (else the vehicle cannot fly)")
+
+    # -- derived ------------------------------------------------------------------------------------------
+    def nominal_params(self) -> qd.QuadParams:
+        """The nominal :class:`QuadParams` (what the controllers are given)."""
+        return qd.QuadParams.create(mass=self.mass, inertia=self.inertia, max_thrust=self.max_thrust,
+                                    motor_time_constant=self.motor_time_constant, arm=self.arm,
+                                    torque_ratio=self.torque_ratio, gravity=self.gravity)
+
+    @property
+    def randomized(self) -> bool:
+        """Whether any physical parameter is drawn per episode."""
+        return any(getattr(self, n) > 0 for n in RANDOMIZATION_FIELDS)
+
+    @property
+    def force_noise_on(self) -> bool:
+        return self.force_noise_std > 0
+
+    @property
+    def duration(self) -> float:
+        """Episode length in s, ``episode_steps · dt``."""
+        return self.episode_steps * self.dt
+
+    @property
+    def preview_times(self) -> tuple[float, ...]:
+        """The look-ahead times of the preview offsets, s."""
+        return tuple(k * self.dt for k in self.preview_steps)
+
+    def reference_coefficients(self):
+        """The :class:`~uavjax.envs.quadrotor_references.Harmonic` of ``trajectory`` with its params."""
+        return qref.get_family(self.trajectory)(**dict(self.trajectory_params))
+
+    def with_reference(self, name: str) -> "QuadrotorConfig":
+        """This task on the named evaluation reference (``EVALUATION_REFERENCES``)."""
+        if name not in qref.EVALUATION_REFERENCES:
+            raise ValueError(f"unknown evaluation reference {name!r}; known: "
+                             f"{list(qref.EVALUATION_REFERENCES)}")
+        family, params = qref.EVALUATION_REFERENCES[name]
+        return self.replace(trajectory=family, trajectory_params=params, reference_distribution="none")
+
+    def nominal(self) -> "QuadrotorConfig":
+        """This task with every randomisation and external force off."""
+        defaults = QuadrotorConfig()
+        return self.replace(**{n: getattr(defaults, n) for n in RANDOMIZATION_FIELDS + FORCE_FIELDS})
+
+    def replace(self, **overrides: Any) -> "QuadrotorConfig":
+        """A copy with ``overrides``; an unknown field name is an error listing the known ones."""
+        fields = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(overrides) - fields)
+        if unknown:
+            raise ConfigError(f"unknown QuadrotorConfig field(s) {unknown}; known fields: "
+                              f"{sorted(fields)}")
+        return dataclasses.replace(self, **overrides)
+
+
+RANDOMIZATION_FIELDS: tuple[str, ...] = (
+    "mass_spread", "inertia_spread", "max_thrust_spread", "motor_time_constant_spread")
+FORCE_FIELDS: tuple[str, ...] = ("external_force", "force_noise_std", "force_noise_correlation_time")
+
+RANDOMIZED_OVERRIDES: dict[str, Any] = dict(
+    mass_spread=0.1, inertia_spread=0.2, max_thrust_spread=0.1, motor_time_constant_spread=0.3,
+    force_noise_std=0.006, force_noise_correlation_time=0.5)
+"""The ``quadrotor_randomized`` preset: mass ±10 %, inertia ±20 % per axis, f_max ±10 % per motor,
+τ_m ±30 %, and an Ornstein–Uhlenbeck force of std 6 mN (2 % of the weight) per axis with a 0.5 s
+correlation time."""
+
+__all__ = ["FORCE_FIELDS", "INITIAL_STATES", "QuadrotorConfig", "RANDOMIZATION_FIELDS",
+           "RANDOMIZED_OVERRIDES", "REFERENCE_DISTRIBUTIONS"]
