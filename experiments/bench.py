@@ -2,6 +2,7 @@
 
 * ``env``: environment steps per second, JAX against plain NumPy (:mod:`experiments.bench_env`).
 * ``train``: training throughput (:mod:`experiments.bench_train`).
+* ``quadrotor``: the rigid-body quadrotor env against its NumPy twin (:mod:`experiments.bench_quadrotor`).
 
 Each sub-benchmark is imported only when asked for, so that one does not pay for the other's imports.
 """
@@ -10,7 +11,8 @@ from __future__ import annotations
 import importlib
 import sys
 
-COMMANDS = {"env": "experiments.bench_env", "train": "experiments.bench_train"}
+COMMANDS = {"env": "experiments.bench_env", "train": "experiments.bench_train",
+            "quadrotor": "experiments.bench_quadrotor"}
 
 
 def main(argv: list[str] | None = None) -> None:

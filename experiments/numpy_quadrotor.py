@@ -35,30 +35,53 @@ class Vehicle:
     gravity: float = 9.81
 
 
+_BLEND = np.polynomial.Polynomial([0, 0, 0, 0, 35.0, -84.0, 70.0, -20.0])   # s(τ) on [0, 1]
+
+
+def ramp(t: np.ndarray, big_t: float):
+    """``r(t)``, ``r'(t)``, ``r''(t)`` and ``ρ(t) = ∫₀ᵗ r`` of the ramp ``r = s(t/T)`` (1 after T; T = 0:
+    no ramp), from NumPy's polynomial algebra."""
+    t = np.asarray(t, np.float64)
+    if big_t <= 0:
+        return np.ones_like(t), np.zeros_like(t), np.zeros_like(t), t
+    tau = np.clip(t / big_t, 0.0, 1.0)
+    inside = t < big_t
+    r = _BLEND(tau)
+    r1 = np.where(inside, _BLEND.deriv(1)(tau) / big_t, 0.0)
+    r2 = np.where(inside, _BLEND.deriv(2)(tau) / big_t**2, 0.0)
+    rho = np.where(inside, big_t * _BLEND.integ()(tau), big_t * _BLEND.integ()(1.0) + (t - big_t))
+    return r, r1, r2, rho
+
+
 @dataclass
 class Harmonic:
-    """Reference coefficients, each (3,)."""
+    """Reference coefficients, each (3,), and the ramp time (s; 0: none)."""
 
     center: np.ndarray
     amplitude: np.ndarray
     rate: np.ndarray
     phase: np.ndarray
     drift: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    ramp: float = 0.0
 
     def at(self, t):
-        """Position, velocity, acceleration at times ``t`` (shape (B,)): each (B, 3)."""
-        t = np.asarray(t, np.float64)[:, None]
-        arg = self.rate * t + self.phase
-        pos = self.center + self.amplitude * np.sin(arg) + self.drift * t
-        vel = self.amplitude * self.rate * np.cos(arg) + self.drift
-        acc = -self.amplitude * self.rate**2 * np.sin(arg)
+        """Position, velocity, acceleration at times ``t`` (shape (B,)): each (B, 3), for
+        ``p = c + r(t) A sin(w t + φ) + d ρ(t)``."""
+        t = np.asarray(t, np.float64)
+        r, r1, r2, rho = (x[:, None] for x in ramp(t, self.ramp))
+        arg = self.rate * t[:, None] + self.phase
+        sin, cos = np.sin(arg), np.cos(arg)
+        a, w = self.amplitude, self.rate
+        pos = self.center + r * a * sin + self.drift * rho
+        vel = r1 * a * sin + r * a * w * cos + self.drift * r
+        acc = r2 * a * sin + 2 * r1 * a * w * cos - r * a * w**2 * sin + self.drift * r1
         return pos, vel, acc
 
 
-def figure8(scale=1.0, period=4.0, height=1.0):
+def figure8(scale=1.0, period=4.0, height=1.0, ramp_time=0.0):
     w = 2 * np.pi / period
     return Harmonic(center=np.array([0.0, 0.0, height]), amplitude=np.array([scale, scale / 2, 0.0]),
-                    rate=np.array([w, 2 * w, 0.0]), phase=np.zeros(3))
+                    rate=np.array([w, 2 * w, 0.0]), phase=np.zeros(3), ramp=ramp_time)
 
 
 def rotation(q: np.ndarray) -> np.ndarray:

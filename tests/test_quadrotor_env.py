@@ -42,9 +42,9 @@ def numpy_state(physical) -> np.ndarray:
 
 # -- the independent implementation ----------------------------------------------------------------------
 
-@pytest.mark.parametrize("substeps", [1, 2])
-def test_agrees_with_numpy_implementation_over_200_random_action_steps(substeps):
-    env = make_env("quadrotor", trajectory="figure8", trajectory_params={"period": 3.0},
+@pytest.mark.parametrize("substeps, ramp", [(1, 1.0), (2, 0.0)])
+def test_agrees_with_numpy_implementation_over_200_random_action_steps(substeps, ramp):
+    env = make_env("quadrotor", trajectory="figure8", trajectory_params={"period": 3.0, "ramp": ramp},
                    episode_steps=400, substeps=substeps, max_position_error=100.0)
     s0 = env.reset(jax.random.key(0))
     rng = np.random.default_rng(substeps)
@@ -52,7 +52,7 @@ def test_agrees_with_numpy_implementation_over_200_random_action_steps(substeps)
     # regime where float32 and float64 agree closely over 2 s.
     actions = hover_command(env.config) + rng.uniform(-0.3, 0.3, (200, 4))
     traj = run(env, s0, actions)
-    twin = npq.NumpyQuadrotor(1, npq.figure8(period=3.0), dt=0.01, substeps=substeps,
+    twin = npq.NumpyQuadrotor(1, npq.figure8(period=3.0, ramp_time=ramp), dt=0.01, substeps=substeps,
                               max_position_error=100.0, episode_steps=400)
     x, t, last_u, obs = twin.start(numpy_state(s0.pipeline_state)[None])
     np.testing.assert_allclose(np.asarray(s0.obs), obs[0], atol=1e-6)
@@ -289,15 +289,17 @@ def test_privileged_observation_appends_the_critic_extras():
     layout = observation_layout(env.config)
     assert env.observation_size == env.actor_observation_size + PRIVILEGED_SIZE == 50
     obs, p = np.asarray(s.obs), s.info["params"]
-    np.testing.assert_allclose(obs[layout["privileged_mass"]], float(p.mass) / M - 1, rtol=1e-5)
+    np.testing.assert_allclose(obs[layout["privileged_mass"]], float(p.mass) / M - 1, atol=1e-6)
     np.testing.assert_allclose(obs[layout["privileged_max_thrust"]],
-                               np.asarray(p.max_thrust) / qd.MAX_THRUST - 1, rtol=1e-5)
+                               np.asarray(p.max_thrust) / qd.MAX_THRUST - 1, atol=1e-6)
     np.testing.assert_allclose(obs[layout["privileged_thrust"]],
                                2 * np.asarray(s.pipeline_state.thrust) / qd.MAX_THRUST - 1, rtol=1e-5)
     np.testing.assert_allclose(obs[layout["privileged_force"]], np.asarray(s.info["force"]) / (M * G),
                                rtol=1e-5)
-    np.testing.assert_array_equal(obs[:env.actor_observation_size],
-                                  np.asarray(make_env("quadrotor_randomized").reset(jax.random.key(5)).obs))
+    # The actor's part is the plain observation (to float32 rounding: another compiled program).
+    np.testing.assert_allclose(obs[:env.actor_observation_size],
+                               np.asarray(make_env("quadrotor_randomized").reset(jax.random.key(5)).obs),
+                               atol=1e-6)
 
 
 # -- API -----------------------------------------------------------------------------------------------------
@@ -306,7 +308,7 @@ def test_privileged_observation_appends_the_critic_extras():
                                           ("mass", -1.0), ("inertia", (1e-5, 0.0, 1e-5)),
                                           ("mass_spread", 1.0), ("max_thrust", 0.05),
                                           ("preview_steps", (0,)), ("trajectory", "spiral"),
-                                          ("initial_state", "rest"), ("external_force", (1.0, 2.0)),
+                                          ("initial_state", "hover"), ("external_force", (1.0, 2.0)),
                                           ("force_noise_std", -0.1), ("max_position_error", 0.0),
                                           ("reference_distribution", "mixture"),
                                           ("privileged_observation", 1)])
@@ -341,36 +343,49 @@ def test_registered_with_brax_and_evaluation_rollout_runs():
 # -- references -----------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", sorted(qref.EVALUATION_REFERENCES))
-def test_reference_derivatives_against_finite_differences(name):
+def test_reference_derivatives_against_numpy_and_finite_differences(name):
     family, params = qref.EVALUATION_REFERENCES[name]
     h = qref.get_family(family)(**params)
-    t = np.linspace(0.1, 7.9, 40)
-    eps = 1e-3
-    # float64 finite differences of the coefficient form, evaluated in numpy (independent of jnp).
-    c, a, w, phi, d = (np.asarray(x, np.float64) for x in h)
-
-    def pos(tt):
-        return c + a * np.sin(w * tt[:, None] + phi) + d * tt[:, None]
-
-    def vel(tt):
-        return a * w * np.cos(w * tt[:, None] + phi) + d
-
+    # The NumPy twin's float64 form (ramp from NumPy's polynomial algebra), independent of jnp.
+    c, a, w, phi, d = (np.asarray(x, np.float64) for x in h[:5])
+    twin = npq.Harmonic(c, a, w, phi, d, float(h.ramp))
+    t = np.concatenate([np.linspace(0.0, 1.2, 25), np.linspace(1.3, 7.9, 25)])   # in and after the ramp
     ref = qref.evaluate(h, jnp.asarray(t, jnp.float32))
-    np.testing.assert_allclose(np.asarray(ref.position), pos(t), atol=3e-6)
-    v_fd = (pos(t + eps) - pos(t - eps)) / (2 * eps)
-    a_fd = (pos(t + eps) - 2 * pos(t) + pos(t - eps)) / eps**2
-    j_fd = (vel(t + eps) - 2 * vel(t) + vel(t - eps)) / eps**2
-    np.testing.assert_allclose(np.asarray(ref.velocity), v_fd, atol=1e-4)
-    np.testing.assert_allclose(np.asarray(ref.acceleration), a_fd, atol=2e-3)
-    np.testing.assert_allclose(np.asarray(ref.jerk), j_fd, atol=5e-3)
-    offsets = qref.preview_offsets(h, jnp.float32(1.3), (0.05, 0.3))
+    pos, vel, acc = twin.at(t)
+    np.testing.assert_allclose(np.asarray(ref.position), pos, atol=3e-6)
+    np.testing.assert_allclose(np.asarray(ref.velocity), vel, atol=2e-5)
+    np.testing.assert_allclose(np.asarray(ref.acceleration), acc, atol=1e-4)
+    # Derivatives by central differences of the twin (step 1e-4 s; away from t = 0 and the ramp's
+    # end, where the blend's fourth derivative jumps).
+    eps = 1e-4
+    tt = t[(np.abs(t - float(h.ramp)) > 0.01) & (t > 0.01)]
+    fd = lambda f: (f(tt + eps) - f(tt - eps)) / (2 * eps)  # noqa: E731
+    ref = qref.evaluate(h, jnp.asarray(tt, jnp.float32))
+    np.testing.assert_allclose(np.asarray(ref.velocity), fd(lambda x: twin.at(x)[0]), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(ref.acceleration), fd(lambda x: twin.at(x)[1]), atol=1e-4)
+    np.testing.assert_allclose(np.asarray(ref.jerk), fd(lambda x: twin.at(x)[2]), atol=2e-3)
+    offsets = qref.preview_offsets(h, jnp.float32(0.7), (0.05, 0.3, 0.6))
     np.testing.assert_allclose(np.asarray(offsets),
-                               pos(np.array([1.35, 1.6])) - pos(np.array([1.3])), atol=3e-6)
+                               twin.at(np.array([0.75, 1.0, 1.3]))[0] - twin.at(np.array([0.7]))[0],
+                               atol=3e-6)
+
+
+def test_ramped_references_start_at_rest():
+    for name in ("figure8", "figure8_agile", "figure8_slow"):
+        family, params = qref.EVALUATION_REFERENCES[name]
+        ref = qref.evaluate(qref.get_family(family)(**params), jnp.float32(0.0))
+        np.testing.assert_allclose(np.asarray(ref.position), [0.0, 0.0, 1.0], atol=1e-7)
+        for x in (ref.velocity, ref.acceleration, ref.jerk):
+            np.testing.assert_allclose(np.asarray(x), 0.0, atol=1e-7)
+    steady = qref.evaluation_references(steady=True)["figure8"]
+    np.testing.assert_allclose(np.asarray(qref.evaluate(steady, 0.0).velocity),
+                               [2 * math.pi / 4, 2 * math.pi / 4, 0.0], rtol=1e-6)
 
 
 def test_figure8_speed_and_acceleration_match_the_stated_bounds():
     for period, speed, accel in [(3.0, 2.96, 8.77), (4.0, 2.22, 4.93), (8.0, 1.11, 1.23)]:
-        h = qref.figure8(scale=1.0, period=period, height=1.0, phase=0.0, center_x=0.0, center_y=0.0)
+        h = qref.figure8(scale=1.0, period=period, height=1.0, phase=0.0, center_x=0.0, center_y=0.0,
+                         ramp=0.0)
         ref = qref.evaluate(h, jnp.linspace(0.0, period, 2001))
         np.testing.assert_allclose(np.max(np.linalg.norm(np.asarray(ref.velocity), axis=-1)), speed,
                                    atol=0.01)

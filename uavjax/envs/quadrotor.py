@@ -333,6 +333,9 @@ class QuadrotorEnv(Env):
         """The start of ``initial_state`` (see :class:`QuadrotorConfig`)."""
         cfg = self.config
         target = qref.evaluate(reference, jnp.float32(0.0))
+        if cfg.initial_state == "rest":
+            return qd.QuadState.hover(target.position, jnp.minimum(params.hover_thrust(),
+                                                                   params.max_thrust))
         rot, omega, accel = flat_attitude(target.acceleration, target.jerk, cfg.gravity)
         q = qd.quaternion_from_rotation(rot)
         p, v = target.position, target.velocity
@@ -374,16 +377,19 @@ def _target_components(reference: qref.Harmonic, basis, t, preview_times):
     :func:`~uavjax.envs.quadrotor_references.preview_offsets`, sharing one sin/cos per axis."""
     s, c = sincos(reference.rate * t + reference.phase)
     s, c = compute_once(s), compute_once(c)
+    r, r1, r2, _, rho = qref.ramp_terms(reference.ramp, t)
+    ahead = [qref.ramp_terms(reference.ramp, t + tau) for tau in preview_times]
     cos_wt, sin_wt = basis
     pos, vel, acc = [], [], []
     previews = [[] for _ in preview_times]
     for i in range(3):
         a, w, d = reference.amplitude[i], reference.rate[i], reference.drift[i]
-        pos.append(reference.center[i] + a * s[i] + d * t)
-        vel.append(a * w * c[i] + d)
-        acc.append(-(a * w * w) * s[i])
-        for k, tau in enumerate(preview_times):
-            previews[k].append(a * (s[i] * (cos_wt[k, i] - 1.0) + c[i] * sin_wt[k, i]) + d * tau)
+        pos.append(reference.center[i] + a * r * s[i] + d * rho)
+        vel.append(a * (r1 * s[i] + r * w * c[i]) + d * r)
+        acc.append(a * (r2 * s[i] + 2.0 * r1 * w * c[i] - r * w * w * s[i]) + d * r1)
+        for k, (rk, _, _, _, rhok) in enumerate(ahead):
+            moved = rk * (s[i] * cos_wt[k, i] + c[i] * sin_wt[k, i])
+            previews[k].append(a * (moved - r * s[i]) + d * (rhok - rho))
     return (tuple(pos), tuple(vel), tuple(acc)), [tuple(p) for p in previews]
 
 

@@ -9,7 +9,7 @@ from uavjax.envs import quadrotor_dynamics as qd
 from uavjax.envs import quadrotor_references as qref
 from uavjax.errors import ConfigError
 
-INITIAL_STATES: tuple[str, ...] = ("reference", "random")
+INITIAL_STATES: tuple[str, ...] = ("reference", "rest", "random")
 REFERENCE_DISTRIBUTIONS: tuple[str, ...] = ("none", "train")
 
 
@@ -59,9 +59,12 @@ class QuadrotorConfig:
       ``"reference"``: on the reference at t = 0: its position and velocity, the attitude and body
         rates that its acceleration and jerk require (yaw 0, Lee's construction), motors at the
         thrust that acceleration needs for the vehicle's own mass.
-      ``"random"``: that state perturbed by uniform draws of half-width initial_position_range (m,
-        per axis), initial_velocity_range (m/s), initial_tilt_range (rad, per component of a
-        rotation vector applied in the body frame) and initial_rate_range (rad/s).
+      ``"rest"``: hovering at rest at the reference's position at t = 0 (level, motors at the
+        vehicle's own hover thrust): the reference's speed must first be caught up, the transient
+        where saturation and motor lag matter most.
+      ``"random"``: the ``"reference"`` state perturbed by uniform draws of half-width
+        initial_position_range (m, per axis), initial_velocity_range (m/s), initial_tilt_range (rad,
+        per component of a rotation vector applied in the body frame) and initial_rate_range (rad/s).
 
     Cost of a step (``reward = -cost``; position error first), on the post-step state and target:
       ``position_weight·|e_p|² + velocity_weight·|e_v|² + attitude_weight·(1 - b₃·b̂₃,ref)``

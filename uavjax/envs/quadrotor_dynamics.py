@@ -265,7 +265,8 @@ def step_components(y, thrust_command, params: QuadParams, dt, substeps: int = 1
                   inv_tau=keep(1.0 / params.motor_time_constant), arm=params.arm,
                   kappa=params.torque_ratio, gravity=params.gravity, force=external_force)
     h = dt / substeps
-    for _ in range(substeps):
+
+    def rk4(y):
         k1 = _derivative(y, f_cmd, **consts)
         k2 = _derivative(tuple(a + 0.5 * h * b for a, b in zip(y, k1)), f_cmd, **consts)
         k3 = _derivative(tuple(a + 0.5 * h * b for a, b in zip(y, k2)), f_cmd, **consts)
@@ -274,8 +275,15 @@ def step_components(y, thrust_command, params: QuadParams, dt, substeps: int = 1
                   for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4))
         qw, qx, qy, qz = y[6:10]
         inv_norm = jax.lax.rsqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        y = y[:6] + (qw * inv_norm, qx * inv_norm, qy * inv_norm, qz * inv_norm) + y[10:]
-    return y
+        return y[:6] + (qw * inv_norm, qx * inv_norm, qy * inv_norm, qz * inv_norm) + y[10:]
+
+    # A few substeps are written out (XLA fuses across them); more run as a loop, whose body is
+    # compiled once (32 written-out substeps took minutes to compile).
+    if substeps <= 2:
+        for _ in range(substeps):
+            y = rk4(y)
+        return y
+    return jax.lax.fori_loop(0, substeps, lambda _, y: rk4(y), y)
 
 
 def step(state: QuadState, thrust_command: jax.Array, params: QuadParams, dt: float,

@@ -2,32 +2,42 @@
 
 Every family here is one shape with different coefficients: per axis ``i``,
 
-    p_i(t) = c_i + A_i sin(w_i t + φ_i) + d_i t
+    p_i(t) = c_i + r(t) A_i sin(w_i t + φ_i) + d_i ρ(t)
 
 (:class:`Harmonic`: centre ``c``, amplitude ``A``, angular rate ``w``, phase ``φ``, drift ``d``, each
-``(3,)``), whose derivatives are analytic to any order; :func:`evaluate` returns position, velocity,
-acceleration and jerk (Lee's feedforward uses the jerk). Because the shape is shared, the family can be
-drawn per episode without a ``lax.switch``: drawing a family is drawing coefficients.
+``(3,)``, and a ramp time ``T``). The ramp ``r(t) = s(t/T)`` with the blend
+``s(τ) = 35τ⁴ - 84τ⁵ + 70τ⁶ - 20τ⁷`` on [0, 1] (1 after) grows the motion from rest: ``r`` and its
+first three derivatives vanish at t = 0 (and the derivatives at T), so the reference starts at ``c``,
+or ``c + A sin φ`` on an axis with ``sin φ ≠ 0``, at rest with zero acceleration and jerk, and its
+jerk stays continuous. The ramp adds accelerations of up to about ``6.5 A/T²`` (peak of ``s''``). ``ρ(t) = ∫₀ᵗ r`` ramps the drift (the
+helix's climb) the same way. ``T = 0`` switches the ramp off (``r = 1``, ``ρ = t``). Everything is
+analytic: :func:`evaluate` returns position, velocity, acceleration and jerk (Lee's feedforward uses
+the jerk). Because the shape is shared, the family can be drawn per episode without a ``lax.switch``:
+drawing a family is drawing coefficients.
 
-Families (``build(**params) -> Harmonic``; parameters in m, s, rad, m/s):
+Families (``build(**params) -> Harmonic``; parameters in m, s, rad, m/s; every moving family has a
+``ramp`` in s, default 0):
 
 * ``hover``: the point ``(x, y, z)``; default ``(0, 0, 1)``.
 * ``circle``: ``(cx + R cos(wt + φ), cy + R sin(wt + φ), h)``, ``w = 2π/period``; default R 1,
-  period 4 s (speed ``R w`` = 1.57 m/s, acceleration ``R w²`` = 2.47 m/s²), height 1.
+  period 4 s (speed ``R w`` = 1.57 m/s, acceleration ``R w²`` = 2.47 m/s²), height 1. Ramped, it
+  spirals out from its centre.
 * ``helix``: the circle climbing at ``climb`` m/s; default R 1, period 5 s, climb 0.2 m/s.
 * ``figure8``: lemniscate of Gerono ``(cx + a sin(wt + φ), cy + (a/2) sin(2wt + 2φ), h)``; default
   scale 1, period 4 s. Peak speed ``√2 a w`` (at the crossing), peak accelerations ``a w²`` (x) and
   ``2 a w²`` (y): 2.22 m/s and 4.93 m/s² at period 4 s, 2.96 m/s and 8.77 m/s² at 3 s, 1.11 m/s and
-  1.23 m/s² at 8 s.
+  1.23 m/s² at 8 s. Ramped with ``φ = 0`` it starts at rest at the crossing.
 
 The training distribution (:data:`TRAINING_DISTRIBUTION`, :func:`sample_training`) draws the family
 uniformly and its parameters uniformly in the ranges listed there (periods 3–8 s, figure-8 scale
-0.5–1 m: peak speed up to 2.96 m/s). :data:`EVALUATION_REFERENCES` names the references that the
-score tables use, among them the agile (period 3 and 4 s) and slow (8 s) figure-8.
+0.5–1 m: peak speed up to 2.96 m/s; ramps of 2–4 s, or none in a quarter of the episodes). :data:`EVALUATION_REFERENCES` names the references
+of the score tables, among them the agile (period 3 and 4 s) and slow (8 s) figure-8, ramped in over
+3 s from rest.
 
 Preview offsets: the observation shows ``p(t + τ_k) - p(t)`` for a few look-ahead times. With
-``sin(θ + wτ) = sin θ cos wτ + cos θ sin wτ`` these cost two multiply-adds per axis once ``cos wτ_k``
-and ``sin wτ_k`` are known; :func:`preview_basis` computes them once per episode.
+``sin(θ + wτ) = sin θ cos wτ + cos θ sin wτ`` these cost a few multiply-adds per axis once ``cos wτ_k``
+and ``sin wτ_k`` are known (:func:`preview_basis`, once per episode) and the polynomials ``r``, ``ρ``
+are evaluated at ``t + τ_k``.
 """
 from __future__ import annotations
 
@@ -44,13 +54,15 @@ TWO_PI = 2.0 * math.pi
 
 
 class Harmonic(NamedTuple):
-    """Coefficients of ``p(t) = c + A sin(w t + φ) + d t`` per axis, each ``(..., 3)`` float32."""
+    """Coefficients of ``p(t) = c + r(t) A sin(w t + φ) + d ρ(t)`` per axis, each ``(..., 3)``
+    float32, and the ramp time ``ramp`` (s; 0: no ramp), ``(...,)``."""
 
     center: jax.Array
     amplitude: jax.Array
     rate: jax.Array
     phase: jax.Array
     drift: jax.Array
+    ramp: jax.Array
 
 
 class QuadReference(NamedTuple):
@@ -62,16 +74,42 @@ class QuadReference(NamedTuple):
     jerk: jax.Array
 
 
+def ramp_terms(ramp: jax.Array, t: jax.Array) -> tuple[jax.Array, ...]:
+    """``(r, dr, d2r, d3r, ρ)`` at time ``t`` for the ramp time ``ramp`` (broadcasting): ``r = s(t/T)``
+    and its first three time derivatives, ``ρ = ∫₀ᵗ r`` (``T (7τ⁵ - 14τ⁶ + 10τ⁷ - 2.5τ⁸)`` during the
+    ramp, ``t - T/2`` after); ``(1, 0, 0, 0, t)`` when ``T = 0``. The blend
+    ``s(τ) = 35τ⁴ - 84τ⁵ + 70τ⁶ - 20τ⁷`` has its first three derivatives zero at both ends, so the
+    reference's jerk is continuous and zero at the start."""
+    ramp = jnp.asarray(ramp, jnp.float32)
+    t = jnp.asarray(t, jnp.float32)
+    on = ramp > 0
+    big_t = jnp.where(on, ramp, 1.0)
+    inside = t < big_t
+    tau = jnp.clip(t / big_t, 0.0, 1.0)
+    t2 = tau * tau
+    u = 1.0 - tau
+    r = t2 * t2 * (35.0 + tau * (-84.0 + tau * (70.0 - 20.0 * tau)))
+    r1 = 140.0 * t2 * tau * u * u * u / big_t
+    r2 = 420.0 * t2 * u * u * (1.0 - 2.0 * tau) / (big_t * big_t)
+    r3 = 840.0 * tau * (1.0 + tau * (-6.0 + tau * (10.0 - 5.0 * tau))) / (big_t * big_t * big_t)
+    rho = jnp.where(inside, big_t * t2 * t2 * tau * (7.0 + tau * (-14.0 + tau * (10.0 - 2.5 * tau))),
+                    t - 0.5 * big_t)
+    zero = jnp.zeros_like(r)
+    return (jnp.where(on, r, 1.0), jnp.where(on, r1, zero), jnp.where(on, r2, zero),
+            jnp.where(on, r3, zero), jnp.where(on, rho, t))
+
+
 def evaluate(h: Harmonic, t: jax.Array | float) -> QuadReference:
     """The reference and its first three derivatives at time ``t`` (s; scalar or ``h``'s batch)."""
-    t = jnp.asarray(t, jnp.float32)[..., None]
-    s, c = sincos(h.rate * t + h.phase)
-    aw = h.amplitude * h.rate
-    aw2 = aw * h.rate
-    return QuadReference(position=h.center + h.amplitude * s + h.drift * t,
-                         velocity=aw * c + h.drift,
-                         acceleration=-aw2 * s,
-                         jerk=-(aw2 * h.rate) * c)
+    t = jnp.asarray(t, jnp.float32)
+    r, r1, r2, r3, rho = (x[..., None] for x in ramp_terms(h.ramp, t))
+    s, c = sincos(h.rate * t[..., None] + h.phase)
+    a, w = h.amplitude, h.rate
+    return QuadReference(
+        position=h.center + a * r * s + h.drift * rho,
+        velocity=a * (r1 * s + r * w * c) + h.drift * r,
+        acceleration=a * (r2 * s + 2.0 * r1 * w * c - r * w * w * s) + h.drift * r1,
+        jerk=a * (r3 * s + 3.0 * r2 * w * c - 3.0 * r1 * w * w * s - r * w * w * w * c) + h.drift * r2)
 
 
 def preview_basis(h: Harmonic, times: tuple[float, ...]) -> tuple[jax.Array, jax.Array]:
@@ -85,20 +123,25 @@ def preview_offsets(h: Harmonic, t: jax.Array, times: tuple[float, ...],
                     basis: tuple[jax.Array, jax.Array] | None = None) -> jax.Array:
     """``p(t + τ_k) - p(t)`` for the look-ahead times ``τ_k``: ``(..., K, 3)``, m.
 
-    ``A (sin θ (cos wτ - 1) + cos θ sin wτ) + d τ`` with ``θ = w t + φ``; ``basis`` is
-    :func:`preview_basis` (computed here when not given)."""
+    ``A (r(t+τ) (sin θ cos wτ + cos θ sin wτ) - r(t) sin θ) + d (ρ(t+τ) - ρ(t))`` with
+    ``θ = w t + φ``; ``basis`` is :func:`preview_basis` (computed here when not given)."""
     cos_wt, sin_wt = preview_basis(h, times) if basis is None else basis
-    t = jnp.asarray(t, jnp.float32)[..., None]
-    s, c = sincos(h.rate * t + h.phase)
-    tau = jnp.asarray(times, jnp.float32)[:, None]
+    t = jnp.asarray(t, jnp.float32)
+    tau = jnp.asarray(times, jnp.float32)
+    s, c = sincos(h.rate * t[..., None] + h.phase)
+    r0, _, _, _, rho0 = ramp_terms(h.ramp, t)
+    rk, _, _, _, rhok = ramp_terms(h.ramp[..., None], t[..., None] + tau)    # (..., K)
     a = h.amplitude[..., None, :]
-    return a * (s[..., None, :] * (cos_wt - 1.0) + c[..., None, :] * sin_wt) + h.drift[..., None, :] * tau
+    moved = rk[..., None] * (s[..., None, :] * cos_wt + c[..., None, :] * sin_wt)
+    return (a * (moved - r0[..., None, None] * s[..., None, :])
+            + h.drift[..., None, :] * (rhok - rho0[..., None])[..., None])
 
 
 # -- families --------------------------------------------------------------------------------------------
-def _harmonic(center, amplitude, rate, phase, drift) -> Harmonic:
+def _harmonic(center, amplitude, rate, phase, drift, ramp=0.0) -> Harmonic:
     f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
-    return Harmonic(*(stack(*(f32(x) for x in v)) for v in (center, amplitude, rate, phase, drift)))
+    vectors = [stack(*(f32(x) for x in v)) for v in (center, amplitude, rate, phase, drift)]
+    return Harmonic(*vectors, ramp=f32(ramp))
 
 
 def hover(x, y, z) -> Harmonic:
@@ -106,25 +149,25 @@ def hover(x, y, z) -> Harmonic:
     return _harmonic((x, y, z), (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0))
 
 
-def circle(radius, period, height, phase, center_x, center_y) -> Harmonic:
-    """``(cx + R cos(wt + φ), cy + R sin(wt + φ), h)`` with ``w = 2π/period``."""
+def circle(radius, period, height, phase, center_x, center_y, ramp) -> Harmonic:
+    """``(cx + R cos(wt + φ), cy + R sin(wt + φ), h)`` with ``w = 2π/period`` (radius ramped)."""
     w = TWO_PI / jnp.asarray(period, jnp.float32)
     return _harmonic((center_x, center_y, height), (radius, radius, 0), (w, w, 0),
-                     (phase + 0.5 * math.pi, phase, 0), (0, 0, 0))
+                     (phase + 0.5 * math.pi, phase, 0), (0, 0, 0), ramp)
 
 
-def helix(radius, period, climb, height, phase, center_x, center_y) -> Harmonic:
-    """The circle with ``z = h + climb·t``."""
+def helix(radius, period, climb, height, phase, center_x, center_y, ramp) -> Harmonic:
+    """The circle with ``z = h + climb·ρ(t)``."""
     w = TWO_PI / jnp.asarray(period, jnp.float32)
     return _harmonic((center_x, center_y, height), (radius, radius, 0), (w, w, 0),
-                     (phase + 0.5 * math.pi, phase, 0), (0, 0, climb))
+                     (phase + 0.5 * math.pi, phase, 0), (0, 0, climb), ramp)
 
 
-def figure8(scale, period, height, phase, center_x, center_y) -> Harmonic:
+def figure8(scale, period, height, phase, center_x, center_y, ramp) -> Harmonic:
     """``(cx + a sin(wt + φ), cy + (a/2) sin(2wt + 2φ), h)`` with ``w = 2π/period``."""
     w = TWO_PI / jnp.asarray(period, jnp.float32)
     return _harmonic((center_x, center_y, height), (scale, 0.5 * scale, 0), (w, 2 * w, 0),
-                     (phase, 2 * phase, 0), (0, 0, 0))
+                     (phase, 2 * phase, 0), (0, 0, 0), ramp)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,15 +201,15 @@ class QuadReferenceFamily:
         return self.build(**self.params(overrides))
 
 
-_CIRCLE = dict(radius=1.0, period=4.0, height=1.0, phase=0.0, center_x=0.0, center_y=0.0)
+_CIRCLE = dict(radius=1.0, period=4.0, height=1.0, phase=0.0, center_x=0.0, center_y=0.0, ramp=0.0)
 QUADROTOR_REFERENCES: dict[str, QuadReferenceFamily] = {
     "hover": QuadReferenceFamily("hover", hover, dict(x=0.0, y=0.0, z=1.0)),
-    "circle": QuadReferenceFamily("circle", circle, _CIRCLE, ("period",), ("radius",)),
+    "circle": QuadReferenceFamily("circle", circle, _CIRCLE, ("period",), ("radius", "ramp")),
     "helix": QuadReferenceFamily("helix", helix, {**_CIRCLE, "period": 5.0, "climb": 0.2},
-                                 ("period",), ("radius",)),
+                                 ("period",), ("radius", "ramp")),
     "figure8": QuadReferenceFamily("figure8", figure8, dict(
-        scale=1.0, period=4.0, height=1.0, phase=0.0, center_x=0.0, center_y=0.0),
-        ("period",), ("scale",)),
+        scale=1.0, period=4.0, height=1.0, phase=0.0, center_x=0.0, center_y=0.0, ramp=0.0),
+        ("period",), ("scale", "ramp")),
 }
 """The quadrotor's reference families by name (see the module docstring)."""
 
@@ -183,29 +226,48 @@ def get_family(name: str) -> QuadReferenceFamily:
 
 
 # -- the training distribution and the evaluation references ---------------------------------------------
+_PLACE = {"phase": (0.0, TWO_PI), "center_x": (-1.0, 1.0), "center_y": (-1.0, 1.0), "ramp": (2.0, 4.0)}
 TRAINING_DISTRIBUTION: dict[str, dict[str, tuple[float, float]]] = {
     "hover": {"x": (-1.0, 1.0), "y": (-1.0, 1.0), "z": (0.5, 2.0)},
-    "circle": {"radius": (0.5, 1.5), "period": (3.0, 8.0), "height": (0.5, 2.0),
-               "phase": (0.0, TWO_PI), "center_x": (-1.0, 1.0), "center_y": (-1.0, 1.0)},
+    "circle": {"radius": (0.5, 1.5), "period": (3.0, 8.0), "height": (0.5, 2.0), **_PLACE},
     "helix": {"radius": (0.5, 1.5), "period": (3.0, 8.0), "climb": (0.0, 0.3),
-              "height": (0.5, 1.5), "phase": (0.0, TWO_PI), "center_x": (-1.0, 1.0),
-              "center_y": (-1.0, 1.0)},
-    "figure8": {"scale": (0.5, 1.0), "period": (3.0, 8.0), "height": (0.5, 2.0),
-                "phase": (0.0, TWO_PI), "center_x": (-1.0, 1.0), "center_y": (-1.0, 1.0)},
+              "height": (0.5, 1.5), **_PLACE},
+    "figure8": {"scale": (0.5, 1.0), "period": (3.0, 8.0), "height": (0.5, 2.0), **_PLACE},
 }
-"""Per family, per parameter: the uniform interval drawn in training (every parameter listed)."""
+"""Per family, per parameter: the uniform interval drawn in training (every parameter listed); the
+ramp is drawn in its interval with probability 1 - :data:`NO_RAMP_PROBABILITY`, else it is 0 (the
+reference starts at full speed)."""
+
+NO_RAMP_PROBABILITY = 0.25
+
+EVALUATION_RAMP = 3.0
+"""s: the ramp of every moving evaluation reference (from rest to full speed). A shorter ramp makes the
+start harder than the motion itself: the figure-8's peak acceleration with a 1 s ramp is 13.4 m/s²
+at period 3 s (9.3 without a ramp) and 5.8 at 8 s (1.3); with 3 s, 9.6 and 1.6."""
 
 EVALUATION_REFERENCES: dict[str, tuple[str, dict[str, float]]] = {
     "hover": ("hover", {}),
-    "circle": ("circle", {}),
-    "helix": ("helix", {}),
-    "figure8_slow": ("figure8", {"period": 8.0}),
-    "figure8": ("figure8", {"period": 4.0}),
-    "figure8_agile": ("figure8", {"period": 3.0}),
+    "circle": ("circle", {"ramp": EVALUATION_RAMP}),
+    "helix": ("helix", {"ramp": EVALUATION_RAMP}),
+    "figure8_slow": ("figure8", {"period": 8.0, "ramp": EVALUATION_RAMP}),
+    "figure8": ("figure8", {"period": 4.0, "ramp": EVALUATION_RAMP}),
+    "figure8_agile": ("figure8", {"period": 3.0, "ramp": EVALUATION_RAMP}),
 }
 """The named references of the score tables: ``name -> (family, parameters)`` (defaults otherwise).
 ``figure8`` (period 4 s) and ``figure8_agile`` (3 s) are the agile figure-8 of issue 14,
-``figure8_slow`` its slow one (8 s)."""
+``figure8_slow`` its slow one (8 s). The moving ones ramp in over :data:`EVALUATION_RAMP` s, so an
+episode starts at rest (the figure-8s at their crossing, circle and helix at their centre);
+:func:`evaluation_references` ``(steady=True)`` gives them without the ramp (started on the curve at
+full speed: steady tracking only)."""
+
+
+def evaluation_references(steady: bool = False) -> dict[str, Harmonic]:
+    """Name → coefficients of :data:`EVALUATION_REFERENCES` (``steady``: ramps off)."""
+    out = {}
+    for name, (family, params) in EVALUATION_REFERENCES.items():
+        params = {**params, "ramp": 0.0} if steady and "ramp" in params else params
+        out[name] = get_family(family)(**params)
+    return out
 
 
 def sample_training(key: jax.Array) -> Harmonic:
@@ -215,14 +277,17 @@ def sample_training(key: jax.Array) -> Harmonic:
     All the numbers come from one ``jax.random.uniform`` call (one random-bits kernel to compile,
     not one per parameter)."""
     sizes = [len(TRAINING_DISTRIBUTION[name]) for name in FAMILIES]
-    u = jax.random.uniform(key, (1 + sum(sizes),))
+    u = jax.random.uniform(key, (2 + sum(sizes),))
     index = jnp.minimum(jnp.floor(u[0] * len(FAMILIES)), len(FAMILIES) - 1).astype(jnp.int32)
-    out, offset = None, 1
+    ramped = u[1] >= NO_RAMP_PROBABILITY
+    out, offset = None, 2
     for i, (name, size) in enumerate(zip(FAMILIES, sizes)):
         ranges = TRAINING_DISTRIBUTION[name]
         draws = u[offset:offset + size]
         offset += size
         params = {k: lo + (hi - lo) * draw for (k, (lo, hi)), draw in zip(ranges.items(), draws)}
+        if "ramp" in params:
+            params["ramp"] = jnp.where(ramped, params["ramp"], 0.0)
         h = QUADROTOR_REFERENCES[name].build(**params)
         out = h if out is None else jax.tree.map(lambda a, b: jnp.where(index == i, a, b), h, out)
     return out
@@ -236,6 +301,8 @@ def _check_distribution() -> None:
 
 _check_distribution()
 
-__all__ = ["EVALUATION_REFERENCES", "FAMILIES", "Harmonic", "QUADROTOR_REFERENCES", "QuadReference",
-           "QuadReferenceFamily", "TRAINING_DISTRIBUTION", "circle", "evaluate", "figure8",
-           "get_family", "helix", "hover", "preview_basis", "preview_offsets", "sample_training"]
+__all__ = ["EVALUATION_RAMP", "EVALUATION_REFERENCES", "FAMILIES", "Harmonic", "NO_RAMP_PROBABILITY",
+           "QUADROTOR_REFERENCES",
+           "QuadReference", "QuadReferenceFamily", "TRAINING_DISTRIBUTION", "circle", "evaluate",
+           "evaluation_references", "figure8", "get_family", "helix", "hover", "preview_basis",
+           "preview_offsets", "ramp_terms", "sample_training"]

@@ -1,0 +1,140 @@
+"""Scores of a policy on the quadrotor task: episodes as one ``lax.scan``, crashes counted.
+
+Same post-step pairs as SPEC §4 (``e_p(t) = p_{t+1} - p_ref((t+1)·dt)``, t = 0 … N-1); per axis
+``MAE = mean_t |e|`` and ``RMSE = sqrt(mean_t e²)``, "overall" the mean of the three axes. An episode
+*crashes* when the environment terminates it (position error above the bound or below the ground).
+The environment is not reset after a crash (the vehicle goes on falling), so a crashed episode's errors
+mean nothing: :func:`evaluate` averages the errors over the episodes that did not crash and reports
+the crashes beside them.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env
+
+from uavjax import metrics as metrics_lib
+from uavjax.evaluation import PolicyApply, PolicyInit
+
+
+class QuadEpisode(NamedTuple):
+    """One episode's post-step record, each ``(N, ·)`` (leading batch axes when vmapped)."""
+
+    position: jax.Array
+    velocity: jax.Array
+    target_position: jax.Array
+    target_velocity: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    crashed: jax.Array           # 1.0 at the step that terminated the episode
+    nonfinite_action: jax.Array
+
+
+def rollout(env: Env, init: PolicyInit, apply: PolicyApply, key: jax.Array,
+            num_steps: int | None = None, state=None) -> QuadEpisode:
+    """Run one episode of ``env`` under the policy from ``env.reset(key)`` (or from ``state``);
+    pure and jittable."""
+    num_steps = env.config.episode_steps if num_steps is None else num_steps
+    state = env.reset(key) if state is None else state
+    carry = init(state.obs)
+
+    def body(c, _):
+        state, carry = c
+        action, carry = apply(carry, state.obs)
+        state = env.step(state, action)
+        return (state, carry), QuadEpisode(
+            position=state.pipeline_state.position, velocity=state.pipeline_state.velocity,
+            target_position=state.info["target_position"],
+            target_velocity=state.info["target_velocity"], action=action, reward=state.reward,
+            crashed=state.metrics["crashed"], nonfinite_action=state.info["nonfinite_action"])
+
+    return jax.lax.scan(body, (state, carry), None, length=num_steps)[1]
+
+
+def episode_scores(episode: QuadEpisode) -> dict:
+    """Per episode: the SPEC §4 metrics (:func:`uavjax.metrics.tracking_metrics`), ``crashed``
+    (1.0 if any step terminated), ``crash_step`` (the first such step, N if none) and ``return``
+    (the sum of rewards up to and including the first termination)."""
+    out = metrics_lib.tracking_metrics(episode.position, episode.velocity,
+                                       episode.target_position, episode.target_velocity)
+    crashed = jnp.max(episode.crashed, axis=-1)
+    n = episode.crashed.shape[-1]
+    crash_step = jnp.where(crashed > 0, jnp.argmax(episode.crashed, axis=-1), n)
+    alive = jnp.arange(n) <= crash_step[..., None]
+    out["crashed"] = crashed
+    out["crash_step"] = crash_step
+    out["return"] = jnp.sum(jnp.where(alive, episode.reward, 0.0), axis=-1)
+    return out
+
+
+def evaluate(env: Env, init: PolicyInit, apply: PolicyApply, *, num_episodes: int = 1, seed: int = 0,
+             num_steps: int | None = None) -> dict[str, Any]:
+    """Scores of ``(init, apply)`` on ``env`` over ``num_episodes`` (keys split from ``seed``; they
+    differ where the env draws: parameters, references, starts, noise), in one compiled program.
+
+    Returns ``{"position": {"rmse"|"mae": {"x","y","z","overall"}}, "velocity": ..., "return": float,
+    "crashes": int, "episodes": int, "crash_steps": [...]}`` with the error figures averaged over the
+    episodes that did not crash (NaN if every one crashed) and ``return`` over all episodes.
+    """
+    keys = jax.random.split(jax.random.key(seed), num_episodes)
+
+    @jax.jit
+    def run(keys):
+        return episode_scores(jax.vmap(lambda k: rollout(env, init, apply, k, num_steps))(keys))
+
+    return _summary(jax.device_get(run(keys)), num_episodes)
+
+
+def _summary(scores, num_episodes: int) -> dict[str, Any]:
+    ok = np.asarray(scores["crashed"]) == 0
+
+    def mean_ok(x):
+        x = np.asarray(x, np.float64)
+        return float(np.mean(x[ok])) if ok.any() else float("nan")
+
+    out = {q: jax.tree.map(mean_ok, scores[q]) for q in ("position", "velocity")}
+    out["return"] = float(np.mean(scores["return"]))
+    out["crashes"] = int(np.sum(~ok))
+    out["episodes"] = int(num_episodes)
+    out["crash_steps"] = [int(s) for s in np.asarray(scores["crash_step"])[~ok]]
+    return out
+
+
+def evaluate_references(env, policy, references: Mapping[str, Any], *, num_episodes: int = 1,
+                        seed: int = 0, num_steps: int | None = None) -> dict[str, dict[str, Any]]:
+    """:func:`evaluate` on each of several references in one compiled program.
+
+    ``env`` must read its reference from the state (``reference_distribution="train"``): each
+    episode starts with ``env.reset_to`` on the given coefficients (the vehicle and the start drawn as
+    ``reset`` would). ``policy(reference) -> (init, apply)`` builds the policy for one reference (an
+    oracle controller uses it; others ignore it). ``references``: name → ``Harmonic``. The same keys
+    (from ``seed``) for every reference. Returns name → the summary of :func:`evaluate`."""
+    if env.config.reference_distribution != "train":
+        raise ValueError("evaluate_references needs an env that reads the reference from its state "
+                         "(reference_distribution='train')")
+    names = list(references)
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *[references[n] for n in names])
+    keys = jax.random.split(jax.random.key(seed), num_episodes)
+
+    def episode(reference, key):
+        param_key, init_key, noise_key = jax.random.split(key, 3)
+        params = env.sample_params(param_key)
+        state = env.reset_to(env.initial_state(init_key, reference, params), reference, params,
+                             noise_key)
+        init, apply = policy(reference)
+        return rollout(env, init, apply, key, num_steps, state=state)
+
+    @jax.jit
+    def run(stacked, keys):
+        per_reference = jax.vmap(lambda ref: jax.vmap(lambda k: episode(ref, k))(keys))
+        return episode_scores(per_reference(stacked))
+
+    scores = jax.device_get(run(stacked, keys))
+    return {name: _summary(jax.tree.map(lambda x, i=i: np.asarray(x)[i], scores), num_episodes)
+            for i, name in enumerate(names)}
+
+
+__all__ = ["QuadEpisode", "episode_scores", "evaluate", "evaluate_references", "rollout"]
