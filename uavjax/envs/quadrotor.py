@@ -248,10 +248,10 @@ class QuadrotorEnv(Env):
                    if cfg.force_noise_correlation_time > 0 else 0.0)
             next_force = (rho * next_force + cfg.force_noise_std * math.sqrt(1.0 - rho * rho)
                           * jax.random.normal(key, (3,), jnp.float32))
-        # The state's components each into a contiguous buffer (compute_once) before the RK4
-        # kernels read them: as strided columns of the (batch, 3) and (batch, 4) arrays they cost
-        # 1.6x the whole step (measured at batch 16384).
-        y0 = tuple(compute_once(x) for x in qd.components(state.pipeline_state))
+        # The state is stored per component (QuadState): under vmap each is one contiguous array,
+        # which the RK4 kernels read with vector loads (strided columns of (batch, 3) arrays made
+        # the whole step 1.6x slower, measured at batch 16384).
+        y0 = state.pipeline_state.components()
         force_parts = (0.0, 0.0, 0.0) if force is None else tuple(compute_once(force[i])
                                                                    for i in range(3))
         y = qd.step_components(y0, command, params, cfg.dt, cfg.substeps, force_parts,
@@ -298,7 +298,7 @@ class QuadrotorEnv(Env):
             "force": next_force,
         }
         return state.replace(
-            pipeline_state=qd.from_components(y),
+            pipeline_state=qd.QuadState.from_components(y),
             obs=obs,
             reward=-cost - cfg.termination_penalty * crashed,
             done=jnp.maximum(crashed, time_up),
@@ -346,7 +346,7 @@ class QuadrotorEnv(Env):
             q = _quaternion_product(q, _rotation_vector_quaternion(cfg.initial_tilt_range * u[2]))
             omega = omega + cfg.initial_rate_range * u[3]
         thrust = jnp.minimum(params.mass * accel / qd.NUM_MOTORS, params.max_thrust)
-        return qd.QuadState(position=p, velocity=v, quaternion=q, body_rate=omega, thrust=thrust)
+        return qd.QuadState.create(position=p, velocity=v, quaternion=q, body_rate=omega, thrust=thrust)
 
     def _privileged(self, thrust: jax.Array, params: qd.QuadParams, force: jax.Array) -> list:
         """The critic's extras (``PRIVILEGED_LAYOUT``) as a list of vectors; empty when off."""

@@ -43,6 +43,9 @@ Default physical parameters (Crazyflie 2.x, :class:`QuadParams`):
 """
 from __future__ import annotations
 
+import dataclasses
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -116,41 +119,111 @@ class QuadParams:
         return self.mass * self.gravity / NUM_MOTORS
 
 
-@struct.dataclass
-class QuadState:
-    """Physical state of one vehicle (leading batch axes allowed).
+VECTOR_FIELDS: dict[str, tuple[str, ...]] = {
+    "position": ("px", "py", "pz"),
+    "velocity": ("vx", "vy", "vz"),
+    "quaternion": ("qw", "qx", "qy", "qz"),
+    "body_rate": ("wx", "wy", "wz"),
+    "thrust": ("f1", "f2", "f3", "f4"),
+}
+COMPONENTS: tuple[str, ...] = sum(VECTOR_FIELDS.values(), ())
 
-    Attributes:
-      position: (3,) p, m, world frame (z up).
-      velocity: (3,) v, m/s, world frame.
-      quaternion: (4,) q = (w, x, y, z), unit, body → world.
-      body_rate: (3,) ω, rad/s, body frame.
-      thrust: (4,) motor thrusts f, N.
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=list(COMPONENTS), meta_fields=[])
+@dataclasses.dataclass(frozen=True)
+class QuadState:
+    """Physical state of one vehicle, stored per scalar component (leading batch axes allowed).
+
+    The vectors are properties assembled on access: ``position`` (3,) p in m, world frame (z up);
+    ``velocity`` (3,) m/s, world frame; ``quaternion`` (4,) q = (w, x, y, z), unit, body → world;
+    ``body_rate`` (3,) ω in rad/s, body frame; ``thrust`` (4,) motor thrusts in N. Each component is
+    its own leaf (``px, py, pz, vx, …, f4``: :data:`COMPONENTS`) so that a batch of states is 17
+    contiguous arrays: XLA's CPU kernels then read and write them with vector loads, where columns of
+    (batch, 3) arrays cost a strided access each (measured: a fifth of an environment step).
+    Build with :meth:`create` or :meth:`hover`; :meth:`replace` takes vectors or components.
     """
 
-    position: jax.Array
-    velocity: jax.Array
-    quaternion: jax.Array
-    body_rate: jax.Array
-    thrust: jax.Array
+    px: jax.Array
+    py: jax.Array
+    pz: jax.Array
+    vx: jax.Array
+    vy: jax.Array
+    vz: jax.Array
+    qw: jax.Array
+    qx: jax.Array
+    qy: jax.Array
+    qz: jax.Array
+    wx: jax.Array
+    wy: jax.Array
+    wz: jax.Array
+    f1: jax.Array
+    f2: jax.Array
+    f3: jax.Array
+    f4: jax.Array
+
+    @classmethod
+    def create(cls, position, velocity, quaternion, body_rate, thrust) -> "QuadState":
+        """From the five vectors (last axes 3, 3, 4, 3, 4; leading batch axes allowed)."""
+        vectors = dict(position=position, velocity=velocity, quaternion=quaternion,
+                       body_rate=body_rate, thrust=thrust)
+        return cls(**_split(vectors))
 
     @classmethod
     def hover(cls, position=(0.0, 0.0, 0.0), thrust: jax.Array | float = 0.0) -> "QuadState":
         """Level and at rest at ``position`` with every motor at ``thrust`` N."""
         zeros = jnp.zeros(3, jnp.float32)
-        return cls(position=jnp.asarray(position, jnp.float32), velocity=zeros,
-                   quaternion=jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32), body_rate=zeros,
-                   thrust=jnp.broadcast_to(jnp.asarray(thrust, jnp.float32), (NUM_MOTORS,)))
+        return cls.create(position=jnp.asarray(position, jnp.float32), velocity=zeros,
+                          quaternion=jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32), body_rate=zeros,
+                          thrust=jnp.broadcast_to(jnp.asarray(thrust, jnp.float32), (NUM_MOTORS,)))
+
+    def replace(self, **updates) -> "QuadState":
+        """A copy with vectors (``position=…``) or components (``px=…``) replaced."""
+        vectors = {k: v for k, v in updates.items() if k in VECTOR_FIELDS}
+        rest = {k: v for k, v in updates.items() if k not in VECTOR_FIELDS}
+        unknown = sorted(set(rest) - set(COMPONENTS))
+        if unknown:
+            raise ValueError(f"QuadState has no field(s) {unknown}; vectors: {list(VECTOR_FIELDS)}, "
+                             f"components: {list(COMPONENTS)}")
+        return dataclasses.replace(self, **_split(vectors), **rest)
+
+    def components(self) -> tuple[jax.Array, ...]:
+        """The 17 scalar components in the order of :data:`COMPONENTS`."""
+        return tuple(getattr(self, k) for k in COMPONENTS)
+
+    @classmethod
+    def from_components(cls, y) -> "QuadState":
+        """Inverse of :meth:`components`."""
+        return cls(*y)
+
+    position = property(lambda self: self._vector("position"))
+    velocity = property(lambda self: self._vector("velocity"))
+    quaternion = property(lambda self: self._vector("quaternion"))
+    body_rate = property(lambda self: self._vector("body_rate"))
+    thrust = property(lambda self: self._vector("thrust"))
+
+    def _vector(self, name: str) -> jax.Array:
+        return assemble(*(getattr(self, k) for k in VECTOR_FIELDS[name]))
 
     def as_vector(self) -> jax.Array:
         """The 17 numbers ``[p, v, q, ω, f]`` along the last axis."""
-        return jnp.concatenate([self.position, self.velocity, self.quaternion, self.body_rate,
-                                self.thrust], axis=-1)
+        return jnp.stack(self.components(), axis=-1)
 
     @classmethod
     def from_vector(cls, x: jax.Array) -> "QuadState":
         """Inverse of :meth:`as_vector`."""
-        return cls(x[..., 0:3], x[..., 3:6], x[..., 6:10], x[..., 10:13], x[..., 13:17])
+        return cls(*(x[..., i] for i in range(STATE_SIZE)))
+
+
+def _split(vectors: dict) -> dict:
+    out = {}
+    for name, value in vectors.items():
+        value = jnp.asarray(value)
+        size = len(VECTOR_FIELDS[name])
+        if value.shape[-1:] != (size,):
+            raise ValueError(f"QuadState.{name} must have a last axis of size {size}, got shape "
+                             f"{value.shape}")
+        out.update({k: value[..., i] for i, k in enumerate(VECTOR_FIELDS[name])})
+    return out
 
 
 def assemble(*components: jax.Array) -> jax.Array:
@@ -237,15 +310,12 @@ def _derivative(y, f_cmd, inv_mass, inertia, inv_inertia, inv_tau, arm, kappa, g
 
 def components(state: QuadState) -> tuple[jax.Array, ...]:
     """The 17 scalar components of ``state`` (each of the batch shape)."""
-    return tuple(x[..., i] for x in (state.position, state.velocity, state.quaternion,
-                                    state.body_rate, state.thrust) for i in range(x.shape[-1]))
+    return state.components()
 
 
 def from_components(y) -> QuadState:
     """Inverse of :func:`components`."""
-    return QuadState(position=assemble(*y[0:3]), velocity=assemble(*y[3:6]),
-                     quaternion=assemble(*y[6:10]), body_rate=assemble(*y[10:13]),
-                     thrust=assemble(*y[13:17]))
+    return QuadState.from_components(y)
 
 
 def step_components(y, thrust_command, params: QuadParams, dt, substeps: int = 1,
@@ -304,7 +374,8 @@ def step(state: QuadState, thrust_command: jax.Array, params: QuadParams, dt: fl
     force = (0.0, 0.0, 0.0) if external_force is None else tuple(
         external_force[..., i] for i in range(3))
     command = tuple(thrust_command[..., i] for i in range(NUM_MOTORS))
-    return from_components(step_components(components(state), command, params, dt, substeps, force))
+    return QuadState.from_components(step_components(state.components(), command, params, dt,
+                                                     substeps, force))
 
 
 def angular_momentum(state: QuadState, params: QuadParams) -> jax.Array:
@@ -313,7 +384,7 @@ def angular_momentum(state: QuadState, params: QuadParams) -> jax.Array:
     return jnp.einsum("...ij,...j->...i", r, params.inertia * state.body_rate)
 
 
-__all__ = ["ARM", "GRAVITY", "INERTIA", "MASS", "MAX_THRUST", "MOTOR_TIME_CONSTANT", "NUM_MOTORS",
+__all__ = ["ARM", "COMPONENTS", "GRAVITY", "VECTOR_FIELDS", "INERTIA", "MASS", "MAX_THRUST", "MOTOR_TIME_CONSTANT", "NUM_MOTORS",
            "QuadParams", "QuadState", "STATE_SIZE", "TORQUE_RATIO", "allocation_matrix",
            "angular_momentum", "assemble", "components", "from_components", "mixer_matrix",
            "quaternion_from_rotation", "rotation_components", "rotation_matrix", "step",
