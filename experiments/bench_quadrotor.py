@@ -1,6 +1,6 @@
 """Quadrotor environment throughput: the jitted env against the plain-NumPy step of the same model.
 
-``python -m experiments.bench quadrotor [--batches 1024 16384] [--reps 5] [--substeps 1]
+``python -m experiments.bench quadrotor [--batches 1024 16384] [--reps 5] [--substeps 1] [--unroll 4]
 [--devices 2] [--vector-width auto] [--config nominal randomized] [--accuracy]``
 
 Both sides run the same closed loop on the default task (figure-8, period 4 s, dt 0.01 s, RK4 with
@@ -31,22 +31,25 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import statistics
 import sys
 import time
 
 import numpy as np
 
+from experiments.bench_env import _rate
+
 KP, KV, KA, KW = 4.0, 3.0, 100.0, 20.0   # 1/s², 1/s (position), 1/s², 1/s (attitude)
+A_MAX = 4.0                              # m/s², the law's largest commanded acceleration
 
 
 def _law(obs, xp, config, mixer):
     """Linearised cascade (small angles: roll ≈ R₂₁, pitch ≈ R₀₂, yaw ≈ R₁₀) → motor commands."""
     g, m = config.gravity, config.mass
     jx, jy, jz = config.inertia
-    ax = -KP * obs[:, 0] - KV * obs[:, 3]
-    ay = -KP * obs[:, 1] - KV * obs[:, 4]
-    az = -KP * obs[:, 2] - KV * obs[:, 5]
+    # The commanded acceleration is clipped so that the tilt stays small (where the law is valid).
+    ax = xp.clip(-KP * obs[:, 0] - KV * obs[:, 3], -A_MAX, A_MAX)
+    ay = xp.clip(-KP * obs[:, 1] - KV * obs[:, 4], -A_MAX, A_MAX)
+    az = xp.clip(-KP * obs[:, 2] - KV * obs[:, 5], -A_MAX, A_MAX)
     roll, pitch, yaw = obs[:, 13], obs[:, 8], obs[:, 9]
     wrench = xp.stack([m * (g + az),
                        jx * (-KA * (roll + ay / g) - KW * obs[:, 15]),
@@ -170,12 +173,6 @@ def substep_accuracy(substeps=(1, 2, 4), reference_substeps=32) -> list[tuple[in
     return out
 
 
-def _rates(batch, result):
-    n = batch * result["steps"]
-    return (n / min(result["times"]), n / statistics.median(result["times"]),
-            n / max(min(result["cpu"]), 1e-9))
-
-
 def _has_avx512() -> bool:
     try:
         with open("/proc/cpuinfo") as fh:
@@ -189,7 +186,9 @@ def main(argv: list[str] | None = None) -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--batches", type=int, nargs="+", default=[1024, 16384])
     parser.add_argument("--reps", type=int, default=5, help="timed repetitions per cell")
-    parser.add_argument("--unroll", type=int, default=1, help="lax.scan unroll factor")
+    parser.add_argument("--unroll", type=int, default=4,
+                        help="lax.scan unroll factor (per CPU-s at batch 16384, one core: 1.2e7 at 1, "
+                             "1.5e7 at 2, 1.8e7 at 3-4; compile 3 s at 1, 7 s at 4)")
     parser.add_argument("--substeps", type=int, default=1, help="RK4 steps per 10 ms policy step")
     parser.add_argument("--devices", type=int, default=os.cpu_count() or 1,
                         help="XLA CPU devices for the sharded column (default: one per core)")
@@ -222,7 +221,8 @@ def main(argv: list[str] | None = None) -> None:
         for n, dp, dv in substep_accuracy():
             print(f"| {n} | {dp:.2e} | {dv:.2e} |", flush=True)
         print()
-    print(f"# best of {args.reps} (median in brackets); env-steps/s = batch x steps / s\n")
+    print(f"# best of {args.reps} (median in brackets); env-steps/s = batch x steps / s; "
+          f"lax.scan unroll={args.unroll}\n")
     d = args.devices
     print(f"| config | batch | JAX env-steps/s | JAX, {d} devices | NumPy env-steps/s | JAX / NumPy (1 / {d} dev.) "
           f"| JAX per CPU-s | NumPy per CPU-s | JAX compile s | scan steps | median final error m |")
@@ -230,16 +230,16 @@ def main(argv: list[str] | None = None) -> None:
     for config_name in args.config:
         for batch in args.batches:
             j = bench_jax(batch, args.reps, args.unroll, args.substeps, config_name)
-            j_best, j_med, j_cpu = _rates(batch, j)
+            j_best, j_med, j_cpu = _rate(batch, j)
             s_cell, s_best = "-", j_best
             if d > 1 and batch % d == 0:
                 s = bench_jax(batch, args.reps, args.unroll, args.substeps, config_name, devices=d)
-                s_best, s_med, _ = _rates(batch, s)
+                s_best, s_med, _ = _rate(batch, s)
                 s_cell = f"{s_best:.3g} ({s_med:.3g})"
             n_cell = ratio = n_cpu = "-"
             if not args.no_numpy:
                 n = bench_numpy(batch, args.reps, args.substeps)
-                n_best, n_med, n_c = _rates(batch, n)
+                n_best, n_med, n_c = _rate(batch, n)
                 n_cell, n_cpu = f"{n_best:.3g} ({n_med:.3g})", f"{n_c:.3g}"
                 ratio = f"{j_best / n_best:.0f}x / {s_best / n_best:.0f}x"
             print(f"| {config_name} | {batch} | {j_best:.3g} ({j_med:.3g}) | {s_cell} | {n_cell} | {ratio} "

@@ -59,14 +59,14 @@ def table(results: dict) -> str:
     lines = []
     for condition, by_controller in results.items():
         lines.append(f"\n{condition}\n")
-        lines.append("| controller | reference | RMSE x | RMSE y | RMSE z | RMSE overall | MAE x | MAE y "
-                     "| MAE z | MAE overall | crashes |")
+        lines.append("| controller | reference | RMSE x mm | RMSE y mm | RMSE z mm | RMSE overall mm "
+                     "| MAE x mm | MAE y mm | MAE z mm | MAE overall mm | crashes |")
         lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for label, by_reference in by_controller.items():
             for name, s in by_reference.items():
                 r, a = s["position"]["rmse"], s["position"]["mae"]
                 lines.append(f"| {label} | {name} | " + " | ".join(
-                    f"{v[k]:.4f}" for v in (r, a) for k in ("x", "y", "z", "overall"))
+                    f"{1e3 * v[k]:.2f}" for v in (r, a) for k in ("x", "y", "z", "overall"))
                     + f" | {s['crashes']}/{s['episodes']} |")
     return "\n".join(lines)
 
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     results = scores(args.episodes, args.steps, tuple(args.protocols))
-    print(f"# Lee on the quadrotor references: position errors in m, {args.steps} steps of 10 ms; "
+    print(f"# Lee on the quadrotor references: position errors in mm, {args.steps} steps of 10 ms; "
           f"{time.perf_counter() - t0:.0f} s, load average "
           f"{os.getloadavg()[0]:.2f}")
     print(table(results))

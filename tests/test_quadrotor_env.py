@@ -234,23 +234,17 @@ def test_weaker_motor_gives_less_thrust_for_the_same_command():
 
 
 def test_noise_force_is_ornstein_uhlenbeck_with_the_stated_std_and_correlation():
-    std, tc, n = 0.01, 0.05, 4096
+    std, tc, n = 0.01, 0.05, 8000
     env = make_env("quadrotor", trajectory="hover", force_noise_std=std,
-                   force_noise_correlation_time=tc, max_position_error=1e3)
-    batch = VectorEnv(env, n)
-    s = batch.reset(jax.random.key(3))
-
-    @jax.jit
-    def forces(s):
-        def body(s, _):
-            f = s.info["force"]
-            return batch.step(s, jnp.full((n, 4), hover_command(env.config))), f
-        return jax.lax.scan(body, s, None, length=6)[1]
-    f = np.asarray(forces(s))                    # (6, n, 3)
-    np.testing.assert_allclose(np.std(f, axis=(1,)), std, rtol=0.05)
-    rho = np.mean(f[5] * f[0]) / np.mean(f[0] * f[0])
-    np.testing.assert_allclose(rho, math.exp(-5 * 0.01 / tc), atol=0.03)
-    # The force acts on the vehicle: an equal constant force moves it by d/m per s² (no noise).
+                   force_noise_correlation_time=tc, max_position_error=1e3, episode_steps=10**6)
+    # One vehicle over 80 s: 1600 correlation times, so the sample std is within about 3 %.
+    traj = run(env, env.reset(jax.random.key(3)), np.full((n, 4), hover_command(env.config)))
+    f = np.asarray(traj.info["force"], np.float64)                 # (n, 3)
+    np.testing.assert_allclose(np.std(f, axis=0), std, rtol=0.12)
+    lag = 5
+    rho = np.mean(f[lag:] * f[:-lag]) / np.mean(f * f)
+    np.testing.assert_allclose(rho, math.exp(-lag * 0.01 / tc), atol=0.05)
+    # The force acts on the vehicle: a constant force d moves it by d t² / (2 m) (no noise).
     env_c = make_env("quadrotor", trajectory="hover", external_force=(0.003, 0.0, 0.0))
     traj = run(env_c, env_c.reset(jax.random.key(0)), np.full((10, 4), hover_command(env_c.config)))
     np.testing.assert_allclose(float(traj.pipeline_state.position[-1, 0]), 0.5 * 0.003 / M * 0.1**2,
