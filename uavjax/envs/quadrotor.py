@@ -164,12 +164,8 @@ class QuadrotorEnv(Env):
         """Start an episode: draw the reference (``reference_distribution``), the vehicle's parameters
         (the spreads), the start (``initial_state``) and the noise force's first value."""
         ref_key, param_key, init_key, noise_key = jax.random.split(rng, 4)
-        if self.config.reference_distribution == "train":
-            reference = qref.sample_training(ref_key)
-        else:
-            # Behind a barrier: otherwise XLA constant-folds the whole start (sin/cos polynomials,
-            # the attitude) at compile time, which took seconds.
-            reference = jax.lax.optimization_barrier(self._reference)
+        reference = (qref.sample_training(ref_key) if self.config.reference_distribution == "train"
+                     else self._reference)
         params = self.sample_params(param_key)
         physical = self.initial_state(init_key, reference, params)
         return self.reset_to(physical, reference, params, noise_key)
@@ -199,8 +195,7 @@ class QuadrotorEnv(Env):
             "params": params,
             "force": force,
         }
-        # Vector operations here, not the step's per-component form: a reset runs once per episode,
-        # and every separate scalar output is one more kernel for XLA to compile.
+        # Vector operations here, not the step's per-component form: a reset runs once per episode.
         parts = [physical.position - target.position, physical.velocity - target.velocity,
                  qd.rotation_matrix(physical.quaternion).reshape(-1), physical.body_rate, last_action]
         if cfg.preview_steps:
@@ -227,7 +222,8 @@ class QuadrotorEnv(Env):
         action = compute_once(action.astype(jnp.float32))
         finite = jnp.isfinite(action)
         # Each motor's command as its own contiguous buffer (compute_once): read as strided columns
-        # of the (batch, 4) action, every RK4 kernel vectorised 1.6x worse.
+        # of the (batch, 4) action in every RK4 kernel (as the state's columns were, before the
+        # state was stored per component), they made the step 1.6x slower.
         u_parts = tuple(compute_once(jnp.clip(jnp.where(finite[i], action[i], 0.0), -1.0, 1.0))
                         for i in range(ACTION_SIZE))
         u = qd.assemble(*u_parts)
