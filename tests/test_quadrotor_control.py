@@ -96,11 +96,11 @@ def test_closed_loop_tracks_the_agile_figure8(agile_env, mode):
     init, apply = lee_controller(agile_env, mode, TUNED_GAINS)
     s = qe.evaluate(agile_env, init, apply)
     assert s["crashes"] == 0
-    # Measured: RMSE overall about 1e-3 m (oracle) from the ramped start; a broken sign, mixer or
-    # frame makes it crash or drift by decimetres.
+    # Measured over these 4 s: RMSE overall 3.2 mm (oracle), 4.8 mm (observation); a broken sign,
+    # mixer or frame makes it crash or drift by decimetres.
     assert s["position"]["rmse"]["overall"] < 0.02, s["position"]["rmse"]
-    # Without feedforward of the reference's motion the error is an order of magnitude larger: the
-    # score tells tracking from merely staying aloft.
+    # Without feedforward of the reference's motion the error is an order of magnitude larger (65 mm):
+    # the score tells tracking from merely staying aloft.
     assert s["position"]["rmse"]["overall"] < 0.5 * _no_feedforward_rmse(agile_env)
 
 
