@@ -67,9 +67,12 @@ class Options:
     """show a progress bar"""
     keep_checkpoints: int = 3
     """checkpoints kept (the latest ones)"""
-    checkpoint_every: int = 1
-    """write a checkpoint every this many chunks (chunk_rounds rounds each; the last chunk is always
-    saved)"""
+    checkpoint_every: Optional[int] = None
+    """write a checkpoint every this many chunks (chunk_rounds rounds each) instead of every
+    --checkpoint-seconds; the last chunk is always saved"""
+    checkpoint_seconds: float = 30.0
+    """without --checkpoint-every: write a checkpoint when this many seconds of training have passed
+    since the last one (a kill loses at most that much)"""
     config: Annotated[TrainOptions, tyro.conf.arg(name="")] = dataclasses.field(default_factory=TrainOptions)
 
 
@@ -102,11 +105,16 @@ def prepare(options: Options):
 
     config = build_config(options)
     for name in ("seeds", "expert_episodes", "keep_checkpoints", "checkpoint_every"):
+        if name == "checkpoint_every" and options.checkpoint_every is None:
+            continue
         if not is_integer(getattr(options, name), 1):
             raise UsageError(f"--{name.replace('_', '-')} = {getattr(options, name)} is invalid: "
                              "allowed an integer >= 1")
     if not is_integer(options.first_seed, 0):
         raise UsageError(f"--first-seed = {options.first_seed} is invalid: allowed an integer >= 0")
+    if not options.checkpoint_seconds >= 0:
+        raise UsageError(f"--checkpoint-seconds = {options.checkpoint_seconds} is invalid: allowed a "
+                         "number >= 0")
     if not options.expert_noise >= 0:
         raise UsageError(f"--expert-noise = {options.expert_noise} is invalid: allowed a number >= 0")
     check_output_dir(options.out)
@@ -141,7 +149,9 @@ def train(options: Options) -> int:
         raise UsageError(str(e)) from e
     result = run_training(config, seeds, options.out, expert=expert, resume=options.resume,
                           progress=options.progress, keep_checkpoints=options.keep_checkpoints,
-                          checkpoint_every=options.checkpoint_every, overwrite=options.overwrite)
+                          checkpoint_every=options.checkpoint_every,
+                          checkpoint_interval=(options.checkpoint_seconds if options.checkpoint_every is None
+                                               else None), overwrite=options.overwrite)
     for seed, m in zip(result.seeds, result.metrics):
         mae = m["evaluation"]["position"]["mae"]["overall"]
         print(f"seed {seed}: position MAE {mae:.4f} (overall, training task)  {result.run_dir / f'seed_{seed}'}")

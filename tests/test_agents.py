@@ -17,7 +17,8 @@ def perturbed(state):
 
 
 def small_config(**kw):
-    base = dict(algorithm="td3", episodes=4, num_envs=4, actor_hidden=(8, 8), critic_hidden=(8, 8),
+    base = dict(algorithm="td3", recipe="paper", episodes=4, num_envs=4, actor_hidden=(8, 8),
+                critic_hidden=(8, 8),
                 batch_size=4, buffer_steps=10, warmup_steps=1, actor_freeze_steps=0,
                 env=TrainConfig().env.replace(episode_steps=10))
     return TrainConfig(**{**base, **kw})

@@ -38,7 +38,7 @@ SEEDS = 2
 FLAGS = ["--algorithm", ALGORITHM, "--seeds", str(SEEDS), "--no-progress", "--env.episode-steps", "10",
          "--episodes", "16", "--num-envs", "4", "--batch-size", "16", "--buffer-steps", "40",
          "--warmup-steps", "4", "--actor-freeze-steps", "0", "--actor-hidden", "16",
-         "--critic-hidden", "16", "--chunk-rounds", "1"]
+         "--critic-hidden", "16", "--chunk-rounds", "1", "--checkpoint-every", "1"]
 CHUNKS = 4
 
 HOOK = textwrap.dedent('''

@@ -20,6 +20,31 @@ from uavjax.validation import check_known_fields, fail, is_finite_number, is_int
 ALGORITHMS: tuple[str, ...] = ("ddpg", "td3", "td3_lstm", "td3_bc", "td3_lstm_bc")
 CRITIC_INPUTS: tuple[str, ...] = ("own", "actor_features")
 BC_REGULARISATIONS: tuple[str, ...] = ("none", "paper", "td3bc")
+TARGET_UPDATES: tuple[str, ...] = ("with_actor", "every_update")
+
+# The two recipes. A field left at ``None`` takes its value from the config's recipe; ``paper`` is the
+# learner as it stood before issue 11 (the paper's TD3 with one-step targets, constant exploration
+# noise, targets soft-updated with the actor), ``stable`` the from-scratch recipe chosen by the
+# measurements in docs/learning.md (no fly-away phase; every element removed in turn there).
+RECIPES: dict[str, dict[str, Any]] = {
+    "paper": dict(
+        actor_lr=1e-4, tau=0.005, exploration_noise=0.5, exploration_noise_min=None,
+        target_noise=0.2, target_noise_clip=0.5, actor_freeze_steps=400, chunk_rounds=16,
+        target_update="with_actor", critic_value_scale=0.0, actor_init_scale=0.01,
+        actor_lr_ramp_steps=0, exploring_start_velocity=0.0,
+    ),
+    "stable": dict(
+        actor_lr=5e-5, tau=0.05, exploration_noise=1.0, exploration_noise_min=0.1,
+        target_noise=0.1, target_noise_clip=0.25, actor_freeze_steps=1000, chunk_rounds=1,
+        target_update="every_update", critic_value_scale=0.01, actor_init_scale=0.0,
+        actor_lr_ramp_steps=12000, exploring_start_velocity=2.0,
+    ),
+}
+# From scratch the ``stable`` recipe; the BC agents start from a cloned expert, for which the
+# ``paper`` recipe was measured (0.0400-0.0406 on every seed).
+DEFAULT_RECIPES: dict[str, str] = {
+    "ddpg": "stable", "td3": "stable", "td3_lstm": "stable", "td3_bc": "paper", "td3_lstm_bc": "paper",
+}
 
 # Training length per algorithm when ``episodes`` is not given: measured on the 2-core CPU so that a
 # 4-seed run fits in 5 minutes with compilation (README, "Learning results"). The BC agents start
@@ -41,6 +66,7 @@ class Hyperparams:
     gamma: Any
     tau: Any
     exploration_noise: Any
+    exploration_noise_min: Any
     target_noise: Any
     target_noise_clip: Any
     bc_weight: Any
@@ -60,6 +86,8 @@ class TrainConfig:
         ``td3``: twin critics, clipped target-policy noise, policy delay. ``*_lstm*``: LSTM actor over
         the window. ``*_bc``: behaviour-cloning pre-training of the actor from an expert dataset.
       env: the training environment.
+      recipe: ``stable`` or ``paper`` (:data:`RECIPES`): the values of the fields left at ``None``
+        below (``None``: :data:`DEFAULT_RECIPES`, ``stable`` from scratch, ``paper`` for BC agents).
       window: k, observations per actor input (``None``: 1 for MLP actors, 8 for LSTM actors).
       episodes: training episodes per seed (a multiple of ``num_envs``; ``None``: the algorithm's
         entry of ``DEFAULT_EPISODES``).
@@ -88,11 +116,29 @@ class TrainConfig:
       chunk_rounds: rounds per compiled chunk, at most (progress, evaluation and checkpoints happen
         between chunks); the run uses the largest divisor of its rounds not above it
         (:attr:`rounds_per_chunk`), so that every chunk is the same compiled program.
+      target_update: ``with_actor`` (TD3: the target critics move with the delayed actor update) or
+        ``every_update`` (the target critics move after every critic update, the target actor with
+        the actor; during ``actor_freeze_steps`` the critic's targets then follow it, so it learns
+        the action dependence of Q before the actor reads it).
+      critic_value_scale: ``c > 0``: the critics fit ``h(Q / c)`` with R2D2's transform
+        ``h(x) = sign(x)(sqrt(|x| + 1) - 1) + 1e-3·x``, their TD targets ``h((r + γ c h⁻¹(z')) / c)``
+        (Pohlen et al. 2018; resolves the small Q differences near the optimum); 0: plain Q.
+      actor_init_scale: scale of the actor's last-layer initial weights (0: the actor starts at
+        exactly zero action, the vehicle's free fall compensated by nothing, but no random bias).
+      actor_lr_ramp_steps: after the freeze the actor's learning rate rises linearly from 0 to
+        ``actor_lr`` over this many lockstep steps (0: at once).
+      exploring_start_velocity: > 0: training episodes start from random offsets
+        (``env.initial_position_range``) with velocities uniform in ± this, m/s
+        (:meth:`training_env`); 0: from ``env``'s own start. Evaluation always starts at rest.
+      exploration_noise_min: each env draws its exploration-noise std uniformly in
+        ``[exploration_noise_min, exploration_noise]`` every round (equal: one constant std, the
+        paper's). ``None``: the recipe's (``stable``: 0.1, at most ``exploration_noise``).
       actor_lr … td3bc_alpha: the :class:`Hyperparams`.
     """
 
     algorithm: str = "td3_lstm_bc"
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
+    recipe: str | None = None
     window: int | None = None
     episodes: int | None = None
     num_envs: int = 32
@@ -101,7 +147,7 @@ class TrainConfig:
     buffer_steps: int = 2000
     warmup_steps: int = 200
     policy_delay: int = 2
-    actor_freeze_steps: int = 400
+    actor_freeze_steps: int | None = None
     random_warmup: bool = False
     actor_hidden: tuple[int, ...] = (64, 64)
     critic_hidden: tuple[int, ...] = (64, 64)
@@ -112,15 +158,21 @@ class TrainConfig:
     bc_regularisation: str | None = None
     n_step: int = 1
     bootstrap_truncation: bool = True
-    chunk_rounds: int = 16
-    actor_lr: float = 1e-4
+    chunk_rounds: int | None = None
+    target_update: str | None = None
+    critic_value_scale: float | None = None
+    actor_init_scale: float | None = None
+    actor_lr_ramp_steps: int | None = None
+    exploring_start_velocity: float | None = None
+    actor_lr: float | None = None
     critic_lr: float = 1e-3
     bc_lr: float = 1e-3
     gamma: float = 0.95
-    tau: float = 0.005
-    exploration_noise: float = 0.5
-    target_noise: float = 0.2
-    target_noise_clip: float = 0.5
+    tau: float | None = None
+    exploration_noise: float | None = None
+    exploration_noise_min: float | None = None
+    target_noise: float | None = None
+    target_noise_clip: float | None = None
     bc_weight: float = 0.5
     td3bc_alpha: float = 2.5
 
@@ -128,6 +180,19 @@ class TrainConfig:
         owner = "TrainConfig"
         if self.algorithm not in ALGORITHMS:
             fail(owner, "algorithm", self.algorithm, f"one of {ALGORITHMS}")
+        if self.recipe is None:
+            object.__setattr__(self, "recipe", DEFAULT_RECIPES[self.algorithm])
+        if self.recipe not in RECIPES:
+            fail(owner, "recipe", self.recipe, f"one of {tuple(RECIPES)}")
+        noise_min_given = self.exploration_noise_min is not None
+        for name, value in RECIPES[self.recipe].items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+        if self.exploration_noise_min is None:  # the paper's constant noise
+            object.__setattr__(self, "exploration_noise_min", self.exploration_noise)
+        elif not noise_min_given and is_number(self.exploration_noise):  # the recipe's, capped
+            object.__setattr__(self, "exploration_noise_min",
+                               min(self.exploration_noise_min, self.exploration_noise))
         if not isinstance(self.env, EnvConfig):
             fail(owner, "env", self.env, "an EnvConfig")
         if self.episodes is None:
@@ -141,7 +206,7 @@ class TrainConfig:
                      "chunk_rounds", "n_step"):
             if not is_integer(getattr(self, name), 1):
                 fail(owner, name, getattr(self, name), "an integer >= 1")
-        for name in ("bc_steps", "actor_freeze_steps"):
+        for name in ("bc_steps", "actor_freeze_steps", "actor_lr_ramp_steps"):
             if not is_integer(getattr(self, name), 0):
                 fail(owner, name, getattr(self, name), "an integer >= 0")
         for name in ("actor_hidden", "critic_hidden"):
@@ -153,6 +218,12 @@ class TrainConfig:
         for name in ("bootstrap_truncation", "random_warmup"):
             if not isinstance(getattr(self, name), bool):
                 fail(owner, name, getattr(self, name), "True or False")
+        if self.target_update not in TARGET_UPDATES:
+            fail(owner, "target_update", self.target_update, f"one of {TARGET_UPDATES}")
+        for name in ("critic_value_scale", "actor_init_scale", "exploring_start_velocity"):
+            value = getattr(self, name)
+            if not (is_finite_number(value) and value >= 0):
+                fail(owner, name, value, "a finite number >= 0")
         if self.critic_input not in CRITIC_INPUTS:
             fail(owner, "critic_input", self.critic_input, f"one of {CRITIC_INPUTS}")
         if self.bc_regularisation not in BC_REGULARISATIONS:
@@ -183,6 +254,10 @@ class TrainConfig:
             value = getattr(self, name)
             if not (is_finite_number(value) and value >= 0):
                 fail(owner, name, value, "a finite number >= 0")
+        if not (is_finite_number(self.exploration_noise_min)
+                and 0 <= self.exploration_noise_min <= self.exploration_noise):
+            fail(owner, "exploration_noise_min", self.exploration_noise_min,
+                 f"a number in [0, exploration_noise = {self.exploration_noise}]")
         if not (is_number(self.bc_weight) and 0 <= self.bc_weight <= 1):
             fail(owner, "bc_weight", self.bc_weight, "a number in [0, 1]")
 
@@ -202,6 +277,19 @@ class TrainConfig:
     @property
     def effective_policy_delay(self) -> int:
         return 1 if self.algorithm == "ddpg" else self.policy_delay
+
+    @property
+    def per_env_noise(self) -> bool:
+        """Each env draws its exploration-noise std per round (FastTD3's mixed noise scales)."""
+        return self.exploration_noise_min < self.exploration_noise
+
+    def training_env(self) -> EnvConfig:
+        """The env of the training episodes: ``env``, started from random offsets with velocities in
+        ``±exploring_start_velocity`` when that is positive (evaluation always starts at rest)."""
+        if self.exploring_start_velocity == 0:
+            return self.env
+        return self.env.replace(initial_state="random_offset",
+                                initial_velocity_range=self.exploring_start_velocity)
 
     @property
     def rounds(self) -> int:
@@ -226,6 +314,7 @@ class TrainConfig:
         return Hyperparams(
             actor_lr=f(self.actor_lr), critic_lr=f(self.critic_lr), bc_lr=f(self.bc_lr),
             gamma=f(self.gamma), tau=f(self.tau), exploration_noise=f(self.exploration_noise),
+            exploration_noise_min=f(self.exploration_noise_min),
             target_noise=f(target_noise), target_noise_clip=f(self.target_noise_clip),
             bc_weight=f(self.bc_weight), td3bc_alpha=f(self.td3bc_alpha),
         )

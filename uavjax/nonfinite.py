@@ -54,9 +54,10 @@ def _nonfinite_groups(host_state: TrainState, seed_index: int) -> list[str]:
 def check_finite(host_state, round_logs, eval_log, *, config, seeds, chunk, last_good_step,
                   checkpoint_dir) -> None:
     """Raise :class:`NonFiniteError` for the first seed with a non-finite value in this chunk
-    (``round_logs``/``eval_log`` are ``None`` after pre-training)."""
+    (``round_logs``/``eval_log`` are ``None`` after pre-training and where only the state is
+    scanned, ``host_state`` is ``None`` where only the logs are)."""
     for i, seed in enumerate(seeds):
-        quantities = _nonfinite_groups(host_state, i)
+        quantities = [] if host_state is None else _nonfinite_groups(host_state, i)
         first_round = None
         if round_logs is not None:
             r = {f: np.asarray(getattr(round_logs, f))[i] for f in ROUND_FIELDS}

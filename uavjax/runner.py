@@ -206,8 +206,8 @@ def _policy_evaluator(programs: _Programs, policy):
 # -- the driver -----------------------------------------------------------------------------------
 def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str | Path,
                  expert: ExpertDataset | str | Path | None = None, resume: bool = True,
-                 progress: bool = True, *, keep_checkpoints: int = 3, checkpoint_every: int = 1,
-                 stop_after_chunks: int | None = None, overwrite: bool = False,
+                 progress: bool = True, *, keep_checkpoints: int = 3, checkpoint_every: int | None = 1,
+                 checkpoint_interval: float | None = None, stop_after_chunks: int | None = None, overwrite: bool = False,
                  name: str | None = None) -> TrainingResult:
     """Train ``config`` for every seed (see the module docstring for what is written where).
 
@@ -227,8 +227,12 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
         differing fields, before anything is compiled.
       progress: show a tqdm bar (on stderr) and print the timings.
       keep_checkpoints: how many of the latest checkpoints to keep.
-      checkpoint_every: write a checkpoint after every this many chunks (and always after the last
-        chunk and where ``stop_after_chunks`` stops); the non-finite check still runs every chunk.
+      checkpoint_every: write a checkpoint after every this many chunks (``None``: no chunk rule);
+        one is always written after the last chunk and where ``stop_after_chunks`` stops.
+      checkpoint_interval: also write one when this many seconds have passed since the last
+        (``None``: no time rule). The parameters are copied to the host and scanned for non-finite
+        values when a checkpoint is written; the per-round flags (``RoundLog.nonfinite``: actions,
+        losses, parameters), losses and evaluations are checked after every chunk.
       stop_after_chunks: return after this many chunks have been run in this call (checkpoint
         written, no final outputs): for time-boxed jobs; a later call resumes.
 
@@ -239,8 +243,13 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
       CheckpointWriteError: a checkpoint write failed (disk full …); the previous one is intact.
       NonFiniteError: a NaN/inf appeared (the last good checkpoint is kept).
     """
-    if not is_integer(checkpoint_every, 1):
-        raise ValueError(f"checkpoint_every = {checkpoint_every!r} is invalid: allowed an integer >= 1")
+    if checkpoint_every is not None and not is_integer(checkpoint_every, 1):
+        raise ValueError(f"checkpoint_every = {checkpoint_every!r} is invalid: allowed an integer >= 1 "
+                         "or None")
+    if checkpoint_interval is not None and not (isinstance(checkpoint_interval, (int, float))
+                                                and checkpoint_interval >= 0):
+        raise ValueError(f"checkpoint_interval = {checkpoint_interval!r} is invalid: allowed a number "
+                         ">= 0 or None")
     seeds = normalise_seeds(seeds)
     expert = _prepare_expert(config, expert)
     expert_sha = expert_digest(expert) if config.uses_bc else None
@@ -288,26 +297,35 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
         if start_chunk:
             _set_postfix(bar, config, logs, start_chunk)
         chunk = start_chunk
+        last_save = time.perf_counter()
         try:
             while chunk < config.num_chunks:
                 if stop_after_chunks is not None and chunk - start_chunk >= stop_after_chunks:
                     break
                 t = time.perf_counter()
                 state, (round_logs, eval_log) = programs.chunk(state, jnp.int32(chunk))
-                host = jax.tree.map(host_copy, state)  # waits for the chunk; no view left behind
-                round_logs, eval_log = jax.device_get((round_logs, eval_log))
+                round_logs, eval_log = jax.device_get((round_logs, eval_log))  # waits for the chunk
                 run_seconds += time.perf_counter() - t
-                check_finite(host, round_logs, eval_log, config=config, seeds=seeds, chunk=chunk,
+                check_finite(None, round_logs, eval_log, config=config, seeds=seeds, chunk=chunk,
                               last_good_step=ckpt.latest_step, checkpoint_dir=ckpt_dir)
                 append(logs, round_logs, eval_log)
                 chunk += 1
                 stopping = stop_after_chunks is not None and chunk - start_chunk >= stop_after_chunks
-                if chunk % checkpoint_every == 0 or chunk == config.num_chunks or stopping:
+                due = ((checkpoint_every is not None and chunk % checkpoint_every == 0)
+                       or (checkpoint_interval is not None
+                           and time.perf_counter() - last_save >= checkpoint_interval))
+                if due or chunk == config.num_chunks or stopping:
+                    t = time.perf_counter()
+                    host = jax.tree.map(host_copy, state)  # no view of the donated buffers left behind
+                    run_seconds += time.perf_counter() - t
+                    check_finite(host, None, None, config=config, seeds=seeds, chunk=chunk - 1,
+                                  last_good_step=ckpt.latest_step, checkpoint_dir=ckpt_dir)
                     t = time.perf_counter()
                     ckpt.save(chunk, host, config=config, seeds=seeds, logs=logs,
                               expert_sha256=expert_sha)
                     checkpoint_seconds += time.perf_counter() - t
-                del host
+                    last_save = time.perf_counter()
+                    del host
                 if bar is not None:
                     bar.update(config.rounds_per_chunk * config.num_envs)
                     _set_postfix(bar, config, logs, chunk)

@@ -90,6 +90,24 @@ def window_policy(agent: Agent, actor_params, dt: float | None = None) -> tuple[
     return init, apply
 
 
+def ramped_hyperparams(config: TrainConfig, hp: Hyperparams, global_step) -> Hyperparams:
+    """``hp`` with the actor's learning rate at lockstep step ``global_step``:
+    ``actor_lr · clip((global_step - warmup_steps - actor_freeze_steps + 1) / actor_lr_ramp_steps, 0, 1)``
+    (unchanged when ``actor_lr_ramp_steps`` is 0). A critic that has just learned the action
+    dependence of Q is steep in places; a slowly starting actor does not jump along it."""
+    if config.actor_lr_ramp_steps == 0:
+        return hp
+    moving = global_step - (config.warmup_steps + config.actor_freeze_steps) + 1
+    ramp = jnp.clip(moving / config.actor_lr_ramp_steps, 0.0, 1.0).astype(jnp.float32)
+    return hp.replace(actor_lr=hp.actor_lr * ramp)
+
+
+def exploration_scales(key: jax.Array, num_envs: int, low, high) -> jax.Array:
+    """``[num_envs, 1]`` exploration-noise stds, each uniform in ``[low, high]`` (FastTD3's mixed
+    scales: some envs explore widely, others stay near the policy and show where it goes)."""
+    return low + jax.random.uniform(key, (num_envs, 1)) * (high - low)
+
+
 def _finite(tree) -> jax.Array:
     leaves = jax.tree.leaves(tree)
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
@@ -111,7 +129,7 @@ class Trainer:
 def make_train(config: TrainConfig) -> Trainer:
     """The pure functions of one run of ``config``; see the module docstring for their nesting."""
     agent = make_agent(config)
-    env = UAVTrackingEnv(config.env)
+    env = UAVTrackingEnv(config.training_env())
     eval_env = UAVTrackingEnv(config.env.evaluation_config())
     n_envs, k, steps = config.num_envs, config.window, config.env.episode_steps
 
@@ -146,7 +164,7 @@ def make_train(config: TrainConfig) -> Trainer:
                        velocity_mae=m["velocity"]["mae"]["overall"],
                        return_=m["return"])
 
-    def updates(agent_state: AgentState, state: TrainState, key, first_update, actor_on):
+    def updates(agent_state: AgentState, state: TrainState, key, first_update, actor_on, hp):
         """``updates_per_step`` critic updates, with an actor update after every ``delay``-th."""
 
         def one(agent_state, x):
@@ -158,7 +176,7 @@ def make_train(config: TrainConfig) -> Trainer:
                 demos = sample_demonstrations(state.expert, demo_key, config.batch_size, k)
             else:
                 demos = None
-            agent_state, stats = agent.update(agent_state, batch, demos, state.hp, target_key,
+            agent_state, stats = agent.update(agent_state, batch, demos, hp, target_key,
                                               first_update + j, actor_on)
             return agent_state, (*stats, jnp.int32(1))  # + the critic update that ran
 
@@ -167,6 +185,12 @@ def make_train(config: TrainConfig) -> Trainer:
 
     def run_round(state: TrainState, round_index):
         key, reset_key, loop_key = jax.random.split(state.key, 3)
+        if config.per_env_noise:  # a further split only here: the constant-noise keys stay as they were
+            key, noise_key = jax.random.split(key)
+            noise_std = exploration_scales(noise_key, n_envs, state.hp.exploration_noise_min,
+                                           state.hp.exploration_noise)
+        else:
+            noise_std = state.hp.exploration_noise
         env_state = jax.vmap(env.reset)(jax.random.split(reset_key, n_envs))
         window = jnp.repeat(env_state.obs[:, None, :], k, axis=1)
 
@@ -175,7 +199,7 @@ def make_train(config: TrainConfig) -> Trainer:
             t, key = x
             act_key, update_key = jax.random.split(key)
             global_step = round_index * steps + t
-            action = agent.explore(state.agent.actor, window, act_key, state.hp.exploration_noise)
+            action = agent.explore(state.agent.actor, window, act_key, noise_std)
             random_step = jnp.int32(0)
             if config.random_warmup:
                 uniform = jax.random.uniform(act_key, action.shape, minval=-ACTION_BOUND,
@@ -195,7 +219,8 @@ def make_train(config: TrainConfig) -> Trainer:
                 jax.lax.cond(
                     global_step >= config.warmup_steps,
                     lambda s: updates(s, state, update_key, first_update,
-                                      global_step >= config.warmup_steps + config.actor_freeze_steps),
+                                      global_step >= config.warmup_steps + config.actor_freeze_steps,
+                                      ramped_hyperparams(config, state.hp, global_step)),
                     lambda s: (s, skipped), state.agent))
             state = state.replace(agent=agent_state)
             window = jnp.concatenate([window[:, 1:], next_state.obs[:, None]], axis=1)

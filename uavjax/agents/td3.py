@@ -75,6 +75,29 @@ def _soft_update(target, online, tau):
     return jax.tree.map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
 
 
+# R2D2's value transform (Pohlen et al. 2018): h compresses large |Q| like a square root, stays
+# linear near zero, and eps keeps its inverse Lipschitz.
+VALUE_TRANSFORM_EPS = 1e-3
+
+
+def squash(x: jax.Array, scale: float) -> jax.Array:
+    """``h(x / c) = sign(y)(sqrt(|y| + 1) - 1) + ε y`` with ``y = x / c`` (``c = scale``), written as
+    ``sign(y)|y| / (sqrt(|y| + 1) + 1) + ε y`` so that small values keep their float32 precision."""
+    y = x / scale
+    return y / (jnp.sqrt(jnp.abs(y) + 1.0) + 1.0) + VALUE_TRANSFORM_EPS * y
+
+
+def unsquash(z: jax.Array, scale: float) -> jax.Array:
+    """The inverse of :func:`squash`, ``c · sign(z)(((sqrt(1 + 4ε(|z| + 1 + ε)) - 1) / 2ε)² - 1)``,
+    rearranged without cancellation: ``s = sqrt((1 + 2ε)² + 4ε|z|)``,
+    ``r = 2|z|(1 - 2ε / (1 + 2ε + s)) / (s + 1)`` (the root minus 1), ``x = c · sign(z) r (r + 2)``."""
+    eps = VALUE_TRANSFORM_EPS
+    a = jnp.abs(z)
+    s = jnp.sqrt((1.0 + 2.0 * eps) ** 2 + 4.0 * eps * a)
+    r = 2.0 * a * (1.0 - 2.0 * eps / (1.0 + 2.0 * eps + s)) / (s + 1.0)
+    return scale * jnp.sign(z) * r * (r + 2.0)
+
+
 @dataclasses.dataclass(frozen=True)
 class Agent:
     """Static part of an agent: which networks and which update variant."""
@@ -87,6 +110,8 @@ class Agent:
     bc_regularisation: str     # "none" | "paper" | "td3bc"
     bootstrap_truncation: bool
     window: int
+    target_update: str = "with_actor"   # "with_actor" | "every_update"
+    value_scale: float = 0.0            # c of the value transform; 0: the critics fit Q itself
 
     def at_dt(self, dt: float) -> "Agent":
         """The same agent with networks that run at sample time ``dt`` (parameters unchanged)."""
@@ -142,14 +167,21 @@ class Agent:
         next_action = self.target_action(state.actor_target, batch.next_obs_window, hp, key)
         next_inputs = self.critic_inputs(state.actor, batch.next_obs_window)
         next_q = jnp.min(self.q_values(state.critic_target, next_inputs, next_action), axis=0)
+        if self.value_scale:
+            next_q = unsquash(next_q, self.value_scale)
         mask = 1.0 if self.bootstrap_truncation else 1.0 - batch.done
         discount = hp.gamma if batch.horizon is None else jnp.power(hp.gamma, batch.horizon)
-        return jax.lax.stop_gradient(batch.reward + discount * mask * next_q)
+        target = batch.reward + discount * mask * next_q
+        if self.value_scale:
+            target = squash(target, self.value_scale)
+        return jax.lax.stop_gradient(target)
 
     def critic_loss(self, critic_params, state, batch, target):
         inputs = self.critic_inputs(state.actor, batch.obs_window)
         q = self.q_values(critic_params, inputs, batch.action)
         loss = jnp.sum(jnp.mean(jnp.square(q - target[None]), axis=-1))
+        if self.value_scale:  # report Q itself, not h(Q / c)
+            q = unsquash(q, self.value_scale)
         return loss, jnp.mean(q)
 
     def actor_loss(self, actor_params, critic_params, batch: Transitions,
@@ -176,17 +208,18 @@ class Agent:
         (loss, q_mean), grads = jax.value_and_grad(self.critic_loss, has_aux=True)(
             state.critic, state, batch, target)
         critic, critic_opt = _apply_adam(state.critic, grads, state.critic_opt, hp.critic_lr)
-        return state.replace(critic=critic, critic_opt=critic_opt), {"critic_loss": loss,
-                                                                     "q_mean": q_mean}
+        state = state.replace(critic=critic, critic_opt=critic_opt)
+        if self.target_update == "every_update":
+            state = state.replace(critic_target=_soft_update(state.critic_target, critic, hp.tau))
+        return state, {"critic_loss": loss, "q_mean": q_mean}
 
     def update_actor(self, state: AgentState, batch: Transitions, demos, hp: Hyperparams):
         loss, grads = jax.value_and_grad(self.actor_loss)(state.actor, state.critic, batch, demos, hp)
         actor, actor_opt = _apply_adam(state.actor, grads, state.actor_opt, hp.actor_lr)
-        state = state.replace(
-            actor=actor, actor_opt=actor_opt,
-            actor_target=_soft_update(state.actor_target, actor, hp.tau),
-            critic_target=_soft_update(state.critic_target, state.critic, hp.tau),
-        )
+        state = state.replace(actor=actor, actor_opt=actor_opt,
+                              actor_target=_soft_update(state.actor_target, actor, hp.tau))
+        if self.target_update == "with_actor":
+            state = state.replace(critic_target=_soft_update(state.critic_target, state.critic, hp.tau))
         return state, loss
 
     def update(self, state: AgentState, batch: Transitions, demos: Demonstrations | None,
@@ -221,10 +254,12 @@ def bc_loss(agent: Agent, actor_params, demos: Demonstrations) -> jax.Array:
 
 def make_agent(config: TrainConfig) -> Agent:
     """The agent that ``config.algorithm`` names, with the config's network sizes."""
+    scale = config.actor_init_scale
     if config.uses_lstm:
-        actor = LSTMActor(lstm_size=config.lstm_size, hidden=config.actor_hidden, dt=config.env.dt)
+        actor = LSTMActor(lstm_size=config.lstm_size, hidden=config.actor_hidden, dt=config.env.dt,
+                          last_layer_scale=scale)
     else:
-        actor = MLPActor(hidden=config.actor_hidden, dt=config.env.dt)
+        actor = MLPActor(hidden=config.actor_hidden, dt=config.env.dt, last_layer_scale=scale)
     return Agent(
         actor=actor,
         critic=Critic(hidden=config.critic_hidden),
@@ -234,4 +269,6 @@ def make_agent(config: TrainConfig) -> Agent:
         bc_regularisation=config.bc_regularisation,
         bootstrap_truncation=config.bootstrap_truncation,
         window=config.window,
+        target_update=config.target_update,
+        value_scale=float(config.critic_value_scale),
     )

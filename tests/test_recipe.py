@@ -1,0 +1,174 @@
+"""The from-scratch (``stable``) recipe's elements, each against an independent computation, and the
+recipe mechanism itself (the paper's forms one flag away, every element's off-setting the old code)."""
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from numpy_twins import as_np, np_actor, np_critic
+from test_agents import _assert_tree_close, _changed, perturbed, random_batch, small_config
+from uavjax.agents.td3 import make_agent, squash, unsquash
+from uavjax.config import RECIPES, TrainConfig
+from uavjax.envs.uav_env import EnvConfig, UAVTrackingEnv
+from uavjax.errors import ConfigError
+from uavjax.trainer import exploration_scales, ramped_hyperparams
+
+
+# -- the recipes ------------------------------------------------------------------------------------
+def test_paper_recipe_is_the_old_learner():
+    """The values the learner had before the recipes (written out here, not read from RECIPES)."""
+    c = TrainConfig(algorithm="td3", recipe="paper")
+    assert (c.actor_lr, c.tau, c.exploration_noise, c.exploration_noise_min, c.target_noise,
+            c.target_noise_clip, c.actor_freeze_steps, c.chunk_rounds) == (
+        1e-4, 0.005, 0.5, 0.5, 0.2, 0.5, 400, 16)
+    assert (c.target_update, c.critic_value_scale, c.actor_init_scale, c.actor_lr_ramp_steps,
+            c.exploring_start_velocity) == ("with_actor", 0.0, 0.01, 0, 0.0)
+    assert not c.per_env_noise and c.training_env() == c.env
+
+
+@pytest.mark.parametrize("algorithm, recipe", [("ddpg", "stable"), ("td3", "stable"),
+                                               ("td3_lstm", "stable"), ("td3_bc", "paper"),
+                                               ("td3_lstm_bc", "paper")])
+def test_default_recipe_per_algorithm(algorithm, recipe):
+    c = TrainConfig(algorithm=algorithm)
+    assert c.recipe == recipe
+    for name, value in RECIPES[recipe].items():
+        assert getattr(c, name) == (c.exploration_noise if value is None else value), name
+
+
+def test_a_given_field_beats_the_recipe_and_the_dict_round_trips():
+    c = TrainConfig(algorithm="td3", tau=0.01, exploration_noise=0.05)
+    assert c.recipe == "stable" and c.tau == 0.01 and c.target_update == "every_update"
+    assert c.exploration_noise_min == 0.05  # the recipe's 0.1, capped at the noise
+    assert TrainConfig.from_dict(c.to_dict()) == c
+
+
+@pytest.mark.parametrize("fields, message", [
+    (dict(recipe="fast"), "TrainConfig.recipe = 'fast' is invalid: allowed one of ('paper', 'stable')"),
+    (dict(target_update="never"), "TrainConfig.target_update = 'never' is invalid"),
+    (dict(critic_value_scale=-1.0), "TrainConfig.critic_value_scale = -1.0 is invalid"),
+    (dict(exploration_noise_min=0.7), "TrainConfig.exploration_noise_min = 0.7 is invalid: allowed "
+                                      "a number in [0, exploration_noise = 0.5]"),
+    (dict(actor_lr_ramp_steps=-3), "TrainConfig.actor_lr_ramp_steps = -3 is invalid"),
+    (dict(exploring_start_velocity=float("nan")), "TrainConfig.exploring_start_velocity = nan"),
+])
+def test_bad_recipe_fields_are_named(fields, message):
+    with pytest.raises(ConfigError) as e:
+        TrainConfig(algorithm="td3", exploration_noise=0.5, **fields)
+    assert message in str(e.value)
+
+
+# -- the value transform ----------------------------------------------------------------------------
+def np_h(x, c, eps=1e-3):
+    y = np.asarray(x, np.float64) / c
+    return np.sign(y) * (np.sqrt(np.abs(y) + 1.0) - 1.0) + eps * y
+
+
+def test_value_transform_matches_its_formula_and_inverts():
+    x = np.array([-300.0, -12.5, -0.3, -1e-4, 0.0, 2e-3, 0.7, 40.0])
+    for c in (1.0, 0.01):
+        np.testing.assert_allclose(np.asarray(squash(jnp.float32(x), c)), np_h(x, c), rtol=2e-6,
+                                   atol=1e-6)
+        # h⁻¹ solved numerically (bisection on the monotone h), not by the closed form under test.
+        z = np_h(x, c)
+        lo, hi = np.full_like(z, -1e6), np.full_like(z, 1e6)
+        for _ in range(200):
+            mid = (lo + hi) / 2
+            below = np_h(mid, c) < z
+            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+        np.testing.assert_allclose(np.asarray(unsquash(jnp.float32(z), c)), (lo + hi) / 2,
+                                   rtol=2e-5, atol=1e-9)
+
+
+def test_td_target_in_transformed_space():
+    """``z = h((r + γ c h⁻¹(min_i z'_i)) / c)``, the critics' outputs read as transformed values."""
+    c = 0.01
+    config = small_config(target_noise=0.0, gamma=0.9, critic_value_scale=c)
+    agent = make_agent(config)
+    state = perturbed(agent.init(jax.random.PRNGKey(0)))
+    batch = random_batch(jax.random.PRNGKey(1))
+    y = agent.td_target(state, batch, config.hyperparams(), jax.random.PRNGKey(2))
+    nb = as_np(batch)
+    a_next = np.clip(np_actor(as_np(state.actor_target), nb.next_obs_window), -5, 5)
+    z = np.minimum(np_critic(state.critic_target, 0, nb.next_obs_window, a_next),
+                   np_critic(state.critic_target, 1, nb.next_obs_window, a_next))
+    q_next = np.asarray(unsquash(jnp.asarray(z, jnp.float32), c), np.float64)
+    np.testing.assert_allclose(np.asarray(y), np_h(nb.reward + 0.9 * q_next, c), rtol=1e-4, atol=1e-4)
+    # and the loss still reports Q itself: the plain agent's target is r + γ z (z read as Q)
+    plain = make_agent(small_config(target_noise=0.0, gamma=0.9))
+    y_plain = plain.td_target(state, batch, config.hyperparams(), jax.random.PRNGKey(2))
+    np.testing.assert_allclose(np.asarray(y_plain), nb.reward + 0.9 * z, rtol=1e-5, atol=1e-5)
+
+
+# -- soft updates on every critic update ------------------------------------------------------------
+def test_every_update_moves_the_critic_targets_with_each_critic_update():
+    config = small_config(tau=0.25, policy_delay=2, target_update="every_update")
+    agent = make_agent(config)
+    hp = config.hyperparams()
+    state = perturbed(agent.init(jax.random.PRNGKey(11)))
+    batch = random_batch(jax.random.PRNGKey(12))
+    update = jax.jit(agent.update)
+    old_a, old_c = as_np(state.actor_target), as_np(state.critic_target)
+    # A critic-only update (index 0 of a delay of 2, and with the actor frozen): the critic targets
+    # follow the new critics, the actor target stays.
+    for index, actor_on in ((0, True), (1, False)):
+        new, _ = update(state, batch, None, hp, jax.random.PRNGKey(13), index, actor_on)
+        assert not _changed(new.actor, state.actor)
+        _assert_tree_close(new.critic_target,
+                           jax.tree.map(lambda o, t: 0.25 * o + 0.75 * t, as_np(new.critic), old_c))
+        assert not _changed(new.actor_target, state.actor_target)
+    # An update that moves the actor moves its target, and the critic targets exactly once.
+    new, _ = update(state, batch, None, hp, jax.random.PRNGKey(13), 1, True)
+    _assert_tree_close(new.actor_target,
+                       jax.tree.map(lambda o, t: 0.25 * o + 0.75 * t, as_np(new.actor), old_a))
+    _assert_tree_close(new.critic_target,
+                       jax.tree.map(lambda o, t: 0.25 * o + 0.75 * t, as_np(new.critic), old_c))
+
+
+# -- the actor's start and its learning-rate ramp ---------------------------------------------------
+@pytest.mark.parametrize("algorithm", ["td3", "td3_lstm"])
+def test_zero_actor_init_scale_starts_at_exactly_zero_action(algorithm):
+    config = small_config(algorithm=algorithm, actor_init_scale=0.0, window=2 if "lstm" in algorithm else 1)
+    agent = make_agent(config)
+    state = agent.init(jax.random.PRNGKey(3))
+    obs = jax.random.normal(jax.random.PRNGKey(4), (7, config.window, 15)) * 3.0
+    assert np.all(np.asarray(agent.act(state.actor, obs)) == 0.0)
+    default = make_agent(small_config(algorithm=algorithm, window=config.window))
+    assert np.any(np.asarray(default.act(default.init(jax.random.PRNGKey(3)).actor, obs)) != 0.0)
+
+
+def test_actor_learning_rate_ramp():
+    config = small_config(actor_lr=1e-3, warmup_steps=2, actor_freeze_steps=3, actor_lr_ramp_steps=4)
+    hp = config.hyperparams()
+    # the first actor update happens at step 2 + 3 = 5: rate 1/4 there, full from step 8
+    expected = {0: 0.0, 4: 0.0, 5: 0.25e-3, 6: 0.5e-3, 7: 0.75e-3, 8: 1e-3, 100: 1e-3}
+    for step, lr in expected.items():
+        got = ramped_hyperparams(config, hp, jnp.int32(step))
+        np.testing.assert_allclose(float(got.actor_lr), lr, rtol=1e-6)
+        assert float(got.critic_lr) == float(hp.critic_lr)
+    assert ramped_hyperparams(small_config(actor_lr_ramp_steps=0), hp, jnp.int32(0)) is hp
+
+
+# -- per-env exploration noise ----------------------------------------------------------------------
+def test_exploration_scales_are_uniform_per_env():
+    s = np.asarray(exploration_scales(jax.random.PRNGKey(5), 20000, 0.1, 1.0))
+    assert s.shape == (20000, 1) and s.min() >= 0.1 and s.max() <= 1.0
+    # moments of U[0.1, 1]: mean 0.55, variance 0.9² / 12; and every decile of the range is filled
+    assert abs(s.mean() - 0.55) < 0.01 and abs(s.var() - 0.81 / 12) < 0.003
+    counts = np.histogram(s, bins=9, range=(0.1, 1.0))[0]
+    assert counts.min() > 0.9 * 20000 / 9
+
+
+def test_training_env_starts_moving_and_evaluation_at_rest():
+    config = TrainConfig(algorithm="td3", exploring_start_velocity=2.0,
+                         env=EnvConfig(initial_position_range=1.0))
+    env = UAVTrackingEnv(config.training_env())
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(6), 4000))
+    v = np.asarray(states.obs[:, 3:6])
+    p = np.asarray(states.obs[:, 0:3])
+    assert np.abs(v).max() <= 2.0 and np.abs(v).max() > 1.9 and abs(np.abs(v).mean() - 1.0) < 0.05
+    assert np.abs(p).max() <= 1.0 + 1e-6
+    assert config.env.evaluation_config().initial_state == "rest"
+    assert dataclasses.replace(config, exploring_start_velocity=0.0).training_env() == config.env
