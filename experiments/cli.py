@@ -32,6 +32,13 @@ FAST_COMPILE = "--xla_backend_optimization_level=1"
 gave the same figures at the same speed (docs/benchmarks.md)."""
 
 
+def host_devices_flag() -> str:
+    """``--xla_force_host_platform_device_count=<cores>``: one XLA CPU device per core, so that the
+    runner splits the seeds over them (:class:`uavjax.runner`); without it XLA runs a vmapped
+    training program of small matrices on about one core."""
+    return f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"
+
+
 def default_xla_flags(*flags: str) -> None:
     """Add each ``--name=value`` of ``flags`` (default: :data:`FAST_COMPILE`) to ``XLA_FLAGS`` unless
     ``XLA_FLAGS`` already chooses that name (the user's setting wins). Call before jax computes
@@ -247,5 +254,5 @@ def run_main(cls: Any, argv: Sequence[str] | None, body, *, prog: str, descripti
         return code
 
 
-__all__ = ["box_message", "exit_status", "one_line", "parse", "parse_trajectory_params", "report_error",
+__all__ = ["host_devices_flag", "box_message", "exit_status", "one_line", "parse", "parse_trajectory_params", "report_error",
            "run_main"]

@@ -43,10 +43,10 @@ Exit status: 0 done, 1 a training failed, 2 bad arguments.
 """
 from __future__ import annotations
 
-from experiments.cli import default_xla_flags
+from experiments.cli import FAST_COMPILE, default_xla_flags, host_devices_flag
 
-if __name__ == "__main__":
-    default_xla_flags()  # before jax starts its backend; set XLA_FLAGS yourself to choose another level
+if __name__ == "__main__":  # before jax starts its backend; XLA_FLAGS of your own win
+    default_xla_flags(FAST_COMPILE, host_devices_flag())
 
 import dataclasses
 import sys

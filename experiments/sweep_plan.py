@@ -93,6 +93,10 @@ PRESETS: dict[str, Preset] = {
             "ablation": {"seeds": 2, "episodes": 8, "num_envs": 4, "experts": ["pd"], "bc_steps": 20,
                          "batch_size": 32, "bc_batch_size": 32, "lstm_size": 8, "actor_hidden": [16],
                          "critic_hidden": [16], "expert_episodes": 4, "noise_episodes": 2},
+            "learner": {"seeds": 2, "episodes": 64, "episode_steps": 10, "warmup_steps": 16,
+                        "actor_freeze_steps": 16, "actor_lr_ramp_steps": 16, "batch_size": 32,
+                        "actor_hidden": [16], "critic_hidden": [16], "env_scale": 8,
+                        "rows": ["recipe", "no_value_transform", "paper", "envs_256"]},
         },
     ),
 }

@@ -22,6 +22,11 @@ error is one line ``error: ...`` on stderr, without a traceback.
 """
 from __future__ import annotations
 
+from experiments.cli import FAST_COMPILE, default_xla_flags, host_devices_flag
+
+if __name__ == "__main__":  # before jax starts its backend; XLA_FLAGS of your own win
+    default_xla_flags(FAST_COMPILE, host_devices_flag())
+
 import dataclasses
 import sys
 from pathlib import Path

@@ -26,7 +26,7 @@ from uavjax.trainer import make_train
 SET_POINT = EnvConfig(episode_steps=20, trajectory="circle", reward_scale=1.0,
                       trajectory_params={"radius": 0.0, "center_x": 1.0, "height": 0.0})
 CONFIG = TrainConfig(
-    algorithm="td3", env=SET_POINT, num_envs=16, episodes=16 * 128, updates_per_step=2,
+    algorithm="td3", recipe="paper", env=SET_POINT, num_envs=16, episodes=16 * 128, updates_per_step=2,
     batch_size=64, buffer_steps=400, warmup_steps=20, actor_freeze_steps=100, gamma=0.9,
     actor_lr=1e-4, actor_hidden=(32, 32), critic_hidden=(32, 32), chunk_rounds=128)
 

@@ -22,7 +22,8 @@ ENV = EnvConfig(episode_steps=12)
 
 
 def config_for(algorithm: str) -> TrainConfig:
-    return TrainConfig(algorithm=algorithm, env=ENV, window=4 if "lstm" in algorithm else None,
+    # The paper recipe: its actors start away from zero, so that equal actions say something.
+    return TrainConfig(algorithm=algorithm, recipe="paper", env=ENV, window=4 if "lstm" in algorithm else None,
                        episodes=16, num_envs=4, batch_size=16, buffer_steps=40, warmup_steps=4,
                        actor_freeze_steps=0, actor_hidden=(16,), critic_hidden=(16,), lstm_size=8,
                        bc_steps=0, bc_regularisation="none", chunk_rounds=2)

@@ -32,7 +32,7 @@ def _host(tree):
 # -- schedule: warm-up, random warm-up, actor freeze, policy delay with 2 updates per step --------
 # 2 envs × 3-step episodes, 6 rounds in 3 chunks of 2: global lockstep steps g = 0 … 17.
 SCHEDULE = TrainConfig(
-    algorithm="td3", window=1, episodes=12, num_envs=2, updates_per_step=2, policy_delay=4,
+    algorithm="td3", recipe="paper", window=1, episodes=12, num_envs=2, updates_per_step=2, policy_delay=4,
     warmup_steps=5, actor_freeze_steps=3, random_warmup=True, exploration_noise=0.0, batch_size=4,
     buffer_steps=18, actor_hidden=(8,), critic_hidden=(8,), chunk_rounds=2,
     env=EnvConfig(episode_steps=3))

@@ -121,14 +121,39 @@ class _Programs:
     compile_seconds: float = 0.0
     evaluate_policy: Any = None
     abstract_state: Any = None
+    sharding: Any = None
+
+    def __post_init__(self):
+        # The seeds are independent: with several local devices (on a CPU, XLA's
+        # --xla_force_host_platform_device_count, which the command lines set to the core count) each
+        # takes an equal share of them, and XLA partitions the vmapped program with no communication.
+        devices = jax.local_devices()
+        d = max(n for n in range(1, min(len(devices), self.num_seeds) + 1) if self.num_seeds % n == 0)
+        if d > 1:
+            mesh = jax.sharding.Mesh(np.array(devices[:d]), ("seeds",))
+            self.sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+
+    @property
+    def num_devices(self) -> int:
+        return 1 if self.sharding is None else len(self.sharding.mesh.devices)
+
+    def place(self, state):
+        """``state`` (all seeds) on the devices: split over them on its seed axis, if several."""
+        if self.sharding is None:
+            return jax.device_put(state)
+        return jax.device_put(state, self.sharding)
 
     def state_shape(self):
         """The abstract (shape/dtype) train state of all seeds, as the vmapped init would build it
         (traced once, then kept: the restore target and the compile both need it)."""
         if self.abstract_state is None:
             keys = jax.ShapeDtypeStruct((self.num_seeds, 2), jnp.uint32)
-            self.abstract_state = jax.eval_shape(jax.vmap(self.trainer.init, in_axes=(0, None)), keys,
-                                                 self.expert_shape)
+            shape = jax.eval_shape(jax.vmap(self.trainer.init, in_axes=(0, None)), keys,
+                                   self.expert_shape)
+            if self.sharding is not None:
+                shape = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype,
+                                                                    sharding=self.sharding), shape)
+            self.abstract_state = shape
         return self.abstract_state
 
     def compile(self) -> float:
@@ -155,7 +180,7 @@ class _Programs:
 
         def init(seed_keys, expert):
             states = [single_init(k, expert) for k in seed_keys]
-            return jax.tree.map(lambda *leaves: jnp.stack(leaves), *states)
+            return self.place(jax.tree.map(lambda *leaves: jnp.stack(leaves), *states))
 
         self.init = init
         self.compile_seconds = time.perf_counter() - start
@@ -273,7 +298,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
         run_seconds = checkpoint_seconds = 0.0
 
         if restored is not None:
-            state = jax.device_put(restored.state)
+            state = programs.place(restored.state)
             logs, start_chunk, resumed_from = complete_logs(restored.logs), restored.step, restored.step
             del restored
         else:

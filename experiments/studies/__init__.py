@@ -30,6 +30,7 @@ from uavjax.io import to_jsonable
 REGISTRY: dict[str, str] = {
     "general_tracker": "experiments.studies.general_tracker",
     "ablation": "experiments.studies.ablation",
+    "learner": "experiments.studies.learner",
 }
 """Study name → its module (imported when needed: a study's imports are its own)."""
 
