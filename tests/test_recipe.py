@@ -151,6 +151,20 @@ def test_actor_learning_rate_ramp():
     assert ramped_hyperparams(small_config(actor_lr_ramp_steps=0), hp, jnp.int32(0)) is hp
 
 
+def test_actor_learning_rate_decay_after_the_ramp():
+    # 4 rounds x 10 steps = steps 0 … 39; the actor moves from step 5, ramps to step 8, then the
+    # rate falls linearly from 1e-3 at step 8 to 0.2e-3 at step 39 (31 steps).
+    config = small_config(episodes=16, actor_lr=1e-3, warmup_steps=2, actor_freeze_steps=3,
+                          actor_lr_ramp_steps=3, actor_lr_final_fraction=0.2)
+    assert config.total_steps == 40
+    hp = config.hyperparams()
+    for step in (0, 4, 5, 6, 7, 8, 20, 39, 45):
+        ramp = min(max((step - 5 + 1) / 3, 0.0), 1.0)
+        decay = 1.0 - 0.8 * min(max((step - 8) / 31, 0.0), 1.0)
+        got = float(ramped_hyperparams(config, hp, jnp.int32(step)).actor_lr)
+        np.testing.assert_allclose(got, 1e-3 * ramp * decay, rtol=1e-5, atol=1e-12)
+
+
 # -- per-env exploration noise ----------------------------------------------------------------------
 def test_exploration_scales_are_uniform_per_env():
     s = np.asarray(exploration_scales(jax.random.PRNGKey(5), 20000, 0.1, 1.0))

@@ -31,13 +31,13 @@ RECIPES: dict[str, dict[str, Any]] = {
         actor_lr=1e-4, tau=0.005, exploration_noise=0.5, exploration_noise_min=None,
         target_noise=0.2, target_noise_clip=0.5, actor_freeze_steps=400, chunk_rounds=16,
         target_update="with_actor", critic_value_scale=0.0, actor_init_scale=0.01,
-        actor_lr_ramp_steps=0, exploring_start_velocity=0.0,
+        actor_lr_ramp_steps=0, actor_lr_final_fraction=1.0, exploring_start_velocity=0.0,
     ),
     "stable": dict(
         actor_lr=5e-5, tau=0.05, exploration_noise=1.0, exploration_noise_min=0.1,
         target_noise=0.1, target_noise_clip=0.25, actor_freeze_steps=1000, chunk_rounds=1,
         target_update="every_update", critic_value_scale=0.01, actor_init_scale=0.0,
-        actor_lr_ramp_steps=12000, exploring_start_velocity=2.0,
+        actor_lr_ramp_steps=12000, actor_lr_final_fraction=1.0, exploring_start_velocity=2.0,
     ),
 }
 # From scratch the ``stable`` recipe; the BC agents start from a cloned expert, for which the
@@ -127,6 +127,8 @@ class TrainConfig:
         exactly zero action, the vehicle's free fall compensated by nothing, but no random bias).
       actor_lr_ramp_steps: after the freeze the actor's learning rate rises linearly from 0 to
         ``actor_lr`` over this many lockstep steps (0: at once).
+      actor_lr_final_fraction: after the ramp the actor's rate falls linearly to this fraction of
+        ``actor_lr`` at the run's last step (1: constant).
       exploring_start_velocity: > 0: training episodes start from random offsets
         (``env.initial_position_range``) with velocities uniform in ± this, m/s
         (:meth:`training_env`); 0: from ``env``'s own start. Evaluation always starts at rest.
@@ -163,6 +165,7 @@ class TrainConfig:
     critic_value_scale: float | None = None
     actor_init_scale: float | None = None
     actor_lr_ramp_steps: int | None = None
+    actor_lr_final_fraction: float | None = None
     exploring_start_velocity: float | None = None
     actor_lr: float | None = None
     critic_lr: float = 1e-3
@@ -220,6 +223,8 @@ class TrainConfig:
                 fail(owner, name, getattr(self, name), "True or False")
         if self.target_update not in TARGET_UPDATES:
             fail(owner, "target_update", self.target_update, f"one of {TARGET_UPDATES}")
+        if not (is_finite_number(self.actor_lr_final_fraction) and 0 <= self.actor_lr_final_fraction <= 1):
+            fail(owner, "actor_lr_final_fraction", self.actor_lr_final_fraction, "a number in [0, 1]")
         for name in ("critic_value_scale", "actor_init_scale", "exploring_start_velocity"):
             value = getattr(self, name)
             if not (is_finite_number(value) and value >= 0):

@@ -91,15 +91,28 @@ def window_policy(agent: Agent, actor_params, dt: float | None = None) -> tuple[
 
 
 def ramped_hyperparams(config: TrainConfig, hp: Hyperparams, global_step) -> Hyperparams:
-    """``hp`` with the actor's learning rate at lockstep step ``global_step``:
-    ``actor_lr · clip((global_step - warmup_steps - actor_freeze_steps + 1) / actor_lr_ramp_steps, 0, 1)``
-    (unchanged when ``actor_lr_ramp_steps`` is 0). A critic that has just learned the action
-    dependence of Q is steep in places; a slowly starting actor does not jump along it."""
-    if config.actor_lr_ramp_steps == 0:
+    """``hp`` with the actor's learning rate at lockstep step ``global_step``: ``actor_lr`` times
+
+    * the ramp ``clip((g - g0 + 1) / actor_lr_ramp_steps, 0, 1)``, ``g0 = warmup_steps +
+      actor_freeze_steps`` the first step the actor moves (1 when ``actor_lr_ramp_steps`` is 0): a
+      critic that has just learned the action dependence of Q is steep in places, and a slowly
+      starting actor does not jump along it;
+    * the decay ``1 - (1 - f) · clip((g - g1) / (T - g1), 0, 1)``, ``f = actor_lr_final_fraction``,
+      ``g1 = g0 + actor_lr_ramp_steps``, ``T`` the run's last step: the policy settles at the end.
+
+    Unchanged when both are off."""
+    if config.actor_lr_ramp_steps == 0 and config.actor_lr_final_fraction == 1.0:
         return hp
-    moving = global_step - (config.warmup_steps + config.actor_freeze_steps) + 1
-    ramp = jnp.clip(moving / config.actor_lr_ramp_steps, 0.0, 1.0).astype(jnp.float32)
-    return hp.replace(actor_lr=hp.actor_lr * ramp)
+    g = jnp.asarray(global_step, jnp.float32)
+    g0 = config.warmup_steps + config.actor_freeze_steps
+    scale = jnp.float32(1.0)
+    if config.actor_lr_ramp_steps:
+        scale = jnp.clip((g - g0 + 1) / config.actor_lr_ramp_steps, 0.0, 1.0)
+    if config.actor_lr_final_fraction != 1.0:
+        g1 = g0 + config.actor_lr_ramp_steps
+        span = max(config.total_steps - 1 - g1, 1)
+        scale = scale * (1.0 - (1.0 - config.actor_lr_final_fraction) * jnp.clip((g - g1) / span, 0.0, 1.0))
+    return hp.replace(actor_lr=hp.actor_lr * scale.astype(jnp.float32))
 
 
 def exploration_scales(key: jax.Array, num_envs: int, low, high) -> jax.Array:
