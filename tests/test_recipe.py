@@ -24,7 +24,7 @@ def test_paper_recipe_is_the_old_learner():
             c.target_noise_clip, c.actor_freeze_steps, c.chunk_rounds) == (
         1e-4, 0.005, 0.5, 0.5, 0.2, 0.5, 400, 16)
     assert (c.target_update, c.critic_value_scale, c.actor_init_scale, c.actor_lr_ramp_steps,
-            c.exploring_start_velocity) == ("with_actor", 0.0, 0.01, 0, 0.0)
+            c.actor_lr_final_fraction, c.exploring_start_velocity) == ("with_actor", 0.0, 0.01, 0, 1.0, 0.0)
     assert not c.per_env_noise and c.training_env() == c.env
 
 
@@ -36,6 +36,13 @@ def test_default_recipe_per_algorithm(algorithm, recipe):
     assert c.recipe == recipe
     for name, value in RECIPES[recipe].items():
         assert getattr(c, name) == (c.exploration_noise if value is None else value), name
+
+
+def test_lstm_window_per_recipe():
+    assert TrainConfig(algorithm="td3_lstm").window == 2
+    assert TrainConfig(algorithm="td3_lstm_bc").window == 8
+    assert TrainConfig(algorithm="td3_lstm", recipe="paper").window == 8
+    assert TrainConfig(algorithm="td3").window == 1 and TrainConfig(algorithm="td3_lstm", window=5).window == 5
 
 
 def test_a_given_field_beats_the_recipe_and_the_dict_round_trips():
@@ -140,7 +147,8 @@ def test_zero_actor_init_scale_starts_at_exactly_zero_action(algorithm):
 
 
 def test_actor_learning_rate_ramp():
-    config = small_config(actor_lr=1e-3, warmup_steps=2, actor_freeze_steps=3, actor_lr_ramp_steps=4)
+    config = small_config(actor_lr=1e-3, warmup_steps=2, actor_freeze_steps=3, actor_lr_ramp_steps=4,
+                          actor_lr_final_fraction=1.0)
     hp = config.hyperparams()
     # the first actor update happens at step 2 + 3 = 5: rate 1/4 there, full from step 8
     expected = {0: 0.0, 4: 0.0, 5: 0.25e-3, 6: 0.5e-3, 7: 0.75e-3, 8: 1e-3, 100: 1e-3}
@@ -148,7 +156,8 @@ def test_actor_learning_rate_ramp():
         got = ramped_hyperparams(config, hp, jnp.int32(step))
         np.testing.assert_allclose(float(got.actor_lr), lr, rtol=1e-6)
         assert float(got.critic_lr) == float(hp.critic_lr)
-    assert ramped_hyperparams(small_config(actor_lr_ramp_steps=0), hp, jnp.int32(0)) is hp
+    assert ramped_hyperparams(small_config(actor_lr_ramp_steps=0, actor_lr_final_fraction=1.0), hp,
+                              jnp.int32(0)) is hp
 
 
 def test_actor_learning_rate_decay_after_the_ramp():

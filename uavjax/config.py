@@ -34,10 +34,10 @@ RECIPES: dict[str, dict[str, Any]] = {
         actor_lr_ramp_steps=0, actor_lr_final_fraction=1.0, exploring_start_velocity=0.0,
     ),
     "stable": dict(
-        actor_lr=5e-5, tau=0.05, exploration_noise=1.0, exploration_noise_min=0.1,
+        actor_lr=1e-4, tau=0.05, exploration_noise=1.0, exploration_noise_min=0.1,
         target_noise=0.1, target_noise_clip=0.25, actor_freeze_steps=1000, chunk_rounds=1,
         target_update="every_update", critic_value_scale=0.01, actor_init_scale=0.0,
-        actor_lr_ramp_steps=12000, actor_lr_final_fraction=1.0, exploring_start_velocity=2.0,
+        actor_lr_ramp_steps=6000, actor_lr_final_fraction=0.1, exploring_start_velocity=2.0,
     ),
 }
 # From scratch the ``stable`` recipe; the BC agents start from a cloned expert, for which the
@@ -88,7 +88,9 @@ class TrainConfig:
       env: the training environment.
       recipe: ``stable`` or ``paper`` (:data:`RECIPES`): the values of the fields left at ``None``
         below (``None``: :data:`DEFAULT_RECIPES`, ``stable`` from scratch, ``paper`` for BC agents).
-      window: k, observations per actor input (``None``: 1 for MLP actors, 8 for LSTM actors).
+      window: k, observations per actor input (``None``: 1 for MLP actors; for LSTM actors 8 under
+        the ``paper`` recipe, 2 under ``stable``: two frames give the target's velocity by finite
+        difference, which is what the memory is for on these references, at a quarter of the cost).
       episodes: training episodes per seed (a multiple of ``num_envs``; ``None``: the algorithm's
         entry of ``DEFAULT_EPISODES``).
       num_envs: environments stepped in parallel.
@@ -203,7 +205,7 @@ class TrainConfig:
         if self.bc_regularisation is None:
             object.__setattr__(self, "bc_regularisation", "td3bc" if self.uses_bc else "none")
         if self.window is None:
-            object.__setattr__(self, "window", 8 if self.uses_lstm else 1)
+            object.__setattr__(self, "window", (8 if self.recipe == "paper" else 2) if self.uses_lstm else 1)
         for name in ("window", "episodes", "num_envs", "updates_per_step", "batch_size",
                      "buffer_steps", "warmup_steps", "policy_delay", "lstm_size", "bc_batch_size",
                      "chunk_rounds", "n_step"):

@@ -40,9 +40,10 @@ ELEMENTS: dict[str, dict] = {
     "constant_noise": {"exploration_noise_min": "exploration_noise"},
     "random_actor_init": {"actor_init_scale": 0.01},
     "no_actor_lr_ramp": {"actor_lr_ramp_steps": 0},
+    "no_actor_lr_decay": {"actor_lr_final_fraction": 1.0},
     "starts_at_rest": {"exploring_start_velocity": 0.0},
-    "paper_tau_noise_lr": {"tau": 0.005, "exploration_noise": 0.5, "target_noise": 0.2,
-                           "target_noise_clip": 0.5, "actor_lr": 1e-4, "actor_freeze_steps": 400},
+    "paper_tau_noise_freeze": {"tau": 0.005, "exploration_noise": 0.5, "target_noise": 0.2,
+                               "target_noise_clip": 0.5, "actor_freeze_steps": 400},
 }
 """(a) Each element of the ``stable`` recipe set back to its ``paper`` value (TrainConfig overrides;
 ``"exploration_noise"`` as a value: the config's exploration noise)."""

@@ -14,6 +14,12 @@ Update equations (Fujimoto et al. 2018; paper Algorithm 1):
   ``policy_delay``-th update, followed by the soft updates ``θ' ← τ θ + (1 - τ) θ'``.
 
 DDPG is the same with one critic, ``σ̃ = 0`` and ``policy_delay = 1``.
+
+Two switches of the ``stable`` recipe (:data:`uavjax.config.RECIPES`) change these forms:
+``target_update = "every_update"`` moves the target critics after every critic update (the actor's
+target still moves with the actor), and ``value_scale = c > 0`` makes the critics fit
+``h(Q / c)`` (:func:`squash`), with the TD target ``h((r + γ c h⁻¹(min_i z'_i)) / c)``; the actor
+climbs ``h(Q_1)``, which orders actions as ``Q_1`` does.
 """
 from __future__ import annotations
 
