@@ -61,8 +61,9 @@ PRESETS: dict[str, Preset] = {
     "quick": Preset(
         description="all five algorithms x 4 seeds in under 10 minutes on 2 CPU cores (compilation "
                     "included); observation-only PD controller as the BC expert",
-        episodes={"ddpg": 1024, "td3": 1024, "td3_lstm": 256, "td3_bc": 256, "td3_lstm_bc": 128},
-        train={"chunk_rounds": 8},
+        # The from-scratch agents at their experiments.train defaults (the stable recipe converges
+        # there); the BC agents start from a cloned PD expert and need few online episodes.
+        episodes={"ddpg": 4800, "td3": 4800, "td3_lstm": 4800, "td3_bc": 256, "td3_lstm_bc": 128},
         expert="pd",
     ),
     # The paper: 1000 episodes x 4 seeds per algorithm, dt 0.1, 200 steps; 8 envs side by side

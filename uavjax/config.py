@@ -46,13 +46,13 @@ DEFAULT_RECIPES: dict[str, str] = {
     "ddpg": "stable", "td3": "stable", "td3_lstm": "stable", "td3_bc": "paper", "td3_lstm_bc": "paper",
 }
 
-# Training length per algorithm when ``episodes`` is not given: measured on the 2-core CPU so that a
-# 4-seed run fits in 5 minutes with compilation (README, "Learning results"). The BC agents start
-# from a cloned expert and need far fewer episodes; the LSTM agents cost ~3x per update. TD3-LSTM-BC's
-# evaluation stops moving after ~512 online episodes (4 seeds: 0.0401-0.0402 at 512, 0.0400-0.0402 at
-# 1024, 0.0400-0.0401 at 2048), and 2048 took 5 min 21 s on an idle machine.
+# Training length per algorithm when ``episodes`` is not given, measured on the 2-core CPU
+# (docs/learning.md). From scratch, under the ``stable`` recipe, every seed of TD3 is at 0.043-0.044 after
+# 4800 episodes (150 rounds of 32 envs); the BC agents start from a cloned expert and need far fewer
+# episodes. TD3-LSTM-BC's evaluation stops moving after ~512 online episodes (4 seeds: 0.0401-0.0402 at
+# 512, 0.0400-0.0402 at 1024, 0.0400-0.0401 at 2048).
 DEFAULT_EPISODES: dict[str, int] = {
-    "ddpg": 8192, "td3": 8192, "td3_lstm": 4096, "td3_bc": 2048, "td3_lstm_bc": 1024,
+    "ddpg": 4800, "td3": 4800, "td3_lstm": 4800, "td3_bc": 2048, "td3_lstm_bc": 1024,
 }
 
 

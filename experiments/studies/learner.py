@@ -50,12 +50,13 @@ ELEMENTS: dict[str, dict] = {
 
 ENV_ROWS: dict[str, dict] = {
     "envs_32": {"num_envs": 32, "batch_size": 256, "updates_per_step": 1},
-    "envs_256": {"num_envs": 256, "batch_size": 512, "updates_per_step": 1, "buffer_steps": 400},
-    "envs_1024": {"num_envs": 1024, "batch_size": 1024, "updates_per_step": 1, "buffer_steps": 200},
-    "envs_4096": {"num_envs": 4096, "batch_size": 2048, "updates_per_step": 1, "buffer_steps": 50},
+    "envs_256": {"num_envs": 256, "batch_size": 256, "updates_per_step": 1},
+    "envs_1024": {"num_envs": 1024, "batch_size": 512, "updates_per_step": 1, "buffer_steps": 400},
+    "envs_4096": {"num_envs": 4096, "batch_size": 1024, "updates_per_step": 1, "buffer_steps": 100},
 }
 """(b) Envs per seed with the batch and updates per lockstep step paired with them (TrainConfig
-overrides; the buffer holds the same ~100k-800k transitions, not more)."""
+overrides): one update per lockstep step throughout, so more envs mean more (and less correlated)
+data behind the same updates; the larger batches use it. The buffer holds at most ~0.5 M transitions."""
 
 ROWS: tuple[str, ...] = ("recipe", *ELEMENTS, "paper", *ENV_ROWS)
 THRESHOLDS = (0.06, 0.05)
