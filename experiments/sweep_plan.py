@@ -63,7 +63,7 @@ PRESETS: dict[str, Preset] = {
                     "included); observation-only PD controller as the BC expert",
         # The from-scratch agents at their experiments.train defaults (the stable recipe converges
         # there); the BC agents start from a cloned PD expert and need few online episodes.
-        episodes={"ddpg": 4800, "td3": 4800, "td3_lstm": 4800, "td3_bc": 256, "td3_lstm_bc": 128},
+        episodes={"ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 256, "td3_lstm_bc": 128},
         expert="pd",
     ),
     # The paper: 1000 episodes x 4 seeds per algorithm, dt 0.1, 200 steps; 8 envs side by side

@@ -40,6 +40,12 @@ RECIPES: dict[str, dict[str, Any]] = {
         actor_lr_ramp_steps=6000, actor_lr_final_fraction=0.1, exploring_start_velocity=2.0,
     ),
 }
+# Where one algorithm's measurements chose another value than the recipe's: the LSTM actor learns
+# more slowly at 1e-4 (4 seeds, 5600 episodes: 0.0428-0.0488; at 1.5e-4: 0.0426-0.0444; at 2e-4 one
+# seed of four diverged).
+RECIPE_PER_ALGORITHM: dict[tuple[str, str], dict[str, Any]] = {
+    ("stable", "td3_lstm"): dict(actor_lr=1.5e-4),
+}
 # From scratch the ``stable`` recipe; the BC agents start from a cloned expert, for which the
 # ``paper`` recipe was measured (0.0400-0.0406 on every seed).
 DEFAULT_RECIPES: dict[str, str] = {
@@ -48,11 +54,11 @@ DEFAULT_RECIPES: dict[str, str] = {
 
 # Training length per algorithm when ``episodes`` is not given, measured on the 2-core CPU
 # (docs/learning.md). From scratch, under the ``stable`` recipe, every seed of TD3 is at 0.043-0.044 after
-# 4800 episodes (150 rounds of 32 envs); the BC agents start from a cloned expert and need far fewer
+# 4800 episodes (150 rounds of 32 envs), TD3-LSTM at 0.043-0.044 after 5600; the BC agents start from a cloned expert and need far fewer
 # episodes. TD3-LSTM-BC's evaluation stops moving after ~512 online episodes (4 seeds: 0.0401-0.0402 at
 # 512, 0.0400-0.0402 at 1024, 0.0400-0.0401 at 2048).
 DEFAULT_EPISODES: dict[str, int] = {
-    "ddpg": 4800, "td3": 4800, "td3_lstm": 4800, "td3_bc": 2048, "td3_lstm_bc": 1024,
+    "ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 2048, "td3_lstm_bc": 1024,
 }
 
 
@@ -190,7 +196,8 @@ class TrainConfig:
         if self.recipe not in RECIPES:
             fail(owner, "recipe", self.recipe, f"one of {tuple(RECIPES)}")
         noise_min_given = self.exploration_noise_min is not None
-        for name, value in RECIPES[self.recipe].items():
+        recipe = {**RECIPES[self.recipe], **RECIPE_PER_ALGORITHM.get((self.recipe, self.algorithm), {})}
+        for name, value in recipe.items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         if self.exploration_noise_min is None:  # the paper's constant noise
