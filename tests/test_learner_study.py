@@ -63,3 +63,27 @@ def test_zero_action_figure_is_the_vehicle_left_at_rest():
     assert np.allclose(np.asarray(episode.position), 0.0)
     by_hand = np.abs(np.asarray(episode.target_position)).mean()
     assert np.isclose(learner.ZERO_ACTION_MAE, by_hand, atol=1e-4)
+
+
+def test_a_tiny_study_runs_and_renders(tmp_path):
+    """Two rows at a tiny size through the runner: the JSON holds each row's columns and config,
+    the Markdown and the sweep section render from it, and a rerun resumes (nothing retrained)."""
+    import json
+
+    from experiments.studies import learner as study
+
+    args = learner.Args(seeds=1, episodes=64, episode_steps=10, warmup_steps=8, actor_freeze_steps=4,
+                        actor_lr_ramp_steps=4, batch_size=16, actor_hidden=(8,), critic_hidden=(8,),
+                        rows=("recipe", "paper"))
+    data = study.run(args, tmp_path, log=lambda s: None)
+    saved = json.loads((tmp_path / "learner.json").read_text())
+    assert saved["rows"].keys() == {"recipe", "paper"} and saved["args"]["episodes"] == 64
+    for row in ("recipe", "paper"):
+        r = saved["rows"][row]
+        assert len(r["final"]) == 1 and r["worst_eval"] >= r["worst_final"] > 0
+        assert r["config"]["recipe"] == ("stable" if row == "recipe" else "paper")
+    assert saved["rows"]["paper"]["config"]["chunk_rounds"] == 16  # the paper recipe's own
+    assert "| recipe | 32 × 16 × 1 | 64 |" in (tmp_path / "learner.md").read_text()
+    assert study.section(saved).startswith("## Extra study: the from-scratch learner")
+    again = study.run(args, tmp_path, log=lambda s: None)
+    assert again["rows"]["recipe"]["final"] == data["rows"]["recipe"]["final"]
