@@ -6,6 +6,10 @@ from __future__ import annotations
 
 import json
 import time
+
+CHECKPOINT_SECONDS = 30.0
+"""A checkpoint after this many seconds of training (and the last): with a chunk of one round, one
+per chunk would cost more than the training's evaluations."""
 from pathlib import Path
 
 from experiments import studies as studies_registry
@@ -59,7 +63,8 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
     stages.start(what)
     t = time.perf_counter()
     result = run_training(config, list(plan.seeds), plan.out, expert=expert, resume=resume,
-                          progress=progress, overwrite=not resume, name=alg)
+                          progress=progress, overwrite=not resume, name=alg,
+                          checkpoint_every=None, checkpoint_interval=CHECKPOINT_SECONDS)
     if not result.complete:
         raise RuntimeError(f"{alg}: training stopped after chunk {result.chunks_done}")
     import numpy as np

@@ -169,13 +169,18 @@ class _Programs:
         # them side by side saves about a third of the wall time. The seeds' initial states come from
         # the single-seed init, stacked: the same values as the vmapped init (a test checks), at a
         # quarter of its compile time.
+        # Split over devices, every output (state and logs) keeps the seed axis split the same way:
+        # left to XLA, a replicated output (pretrain's fresh optimiser moments) would not fit the
+        # chunk program's input.
+        sharded = {} if self.sharding is None else {"out_shardings": self.sharding}
         with concurrent.futures.ThreadPoolExecutor(3) as pool:
             single_init = pool.submit(lambda: jax.jit(trainer.init).lower(
                 jax.ShapeDtypeStruct((2,), jnp.uint32), self.expert_shape).compile())
-            pretrain = pool.submit(lambda: jax.jit(jax.vmap(trainer.pretrain), donate_argnums=0)
-                                   .lower(state_shape).compile())
+            pretrain = pool.submit(lambda: jax.jit(jax.vmap(trainer.pretrain), donate_argnums=0,
+                                                   **sharded).lower(state_shape).compile())
             chunk = pool.submit(lambda: jax.jit(jax.vmap(trainer.run_chunk, in_axes=(0, None)),
-                                                donate_argnums=0).lower(state_shape, chunk_index).compile())
+                                                donate_argnums=0, **sharded)
+                                .lower(state_shape, chunk_index).compile())
             single_init, self.pretrain, self.chunk = single_init.result(), pretrain.result(), chunk.result()
 
         def init(seed_keys, expert):

@@ -191,7 +191,8 @@ def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, 
             t0 = time.time()
             config = base.replace(**METHODS[method])
             result = run_training(config, args.seeds, out / expert_name, expert=dataset, name=method,
-                                  resume=resume, overwrite=overwrite,
+                                  resume=resume, overwrite=overwrite, checkpoint_every=None,
+                                  checkpoint_interval=30.0,
                                   stop_after_chunks=0 if method == "bc_only" else None)
             actors = jax.tree.map(np.asarray, result.state.agent.actor)
             policies = [Policy(config, jax.tree.map(lambda x, i=i: x[i], actors)) for i in range(args.seeds)]

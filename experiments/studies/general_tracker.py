@@ -226,7 +226,8 @@ def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, 
 
         expert = collect_expert(out, args.expert_episodes, args.expert_noise, args.expert_seed, log)
         t = time.perf_counter()
-        result = run_training(config, args.seeds, out, expert=expert, resume=resume, overwrite=overwrite)
+        result = run_training(config, args.seeds, out, expert=expert, resume=resume, overwrite=overwrite,
+                              checkpoint_every=None, checkpoint_interval=30.0)
         if not result.complete:
             raise RuntimeError("the general tracker's training did not complete")
         timing = _training_time(out, result)
