@@ -1,0 +1,132 @@
+"""The compiled programs of a run: ``init``, ``pretrain`` and ``run_chunk`` of
+:func:`uavjax.trainer.make_train`, vmapped over seeds (split over the local devices when there are
+several), compiled once per (config, number of seeds, expert shapes) and kept for the process."""
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import json
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavjax.config import TrainConfig
+from uavjax.experts import ExpertDataset
+from uavjax.io import to_jsonable
+from uavjax.trainer import make_train
+
+
+@dataclasses.dataclass
+class _Programs:
+    """The compiled programs of one (config, number of seeds, expert shapes); compiled on first need."""
+
+    trainer: Any
+    num_seeds: int
+    expert_shape: Any
+    init: Any = None
+    pretrain: Any = None
+    chunk: Any = None
+    compile_seconds: float = 0.0
+    evaluate_policy: Any = None
+    abstract_state: Any = None
+    sharding: Any = None
+
+    def __post_init__(self):
+        # The seeds are independent: with several local devices (on a CPU, XLA's
+        # --xla_force_host_platform_device_count, which the command lines set to the core count) each
+        # takes an equal share of them, and XLA partitions the vmapped program with no communication.
+        devices = jax.local_devices()
+        d = max(n for n in range(1, min(len(devices), self.num_seeds) + 1) if self.num_seeds % n == 0)
+        if d > 1:
+            mesh = jax.sharding.Mesh(np.array(devices[:d]), ("seeds",))
+            self.sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+
+    @property
+    def num_devices(self) -> int:
+        return 1 if self.sharding is None else len(self.sharding.mesh.devices)
+
+    def place(self, state):
+        """``state`` (all seeds) on the devices: split over them on its seed axis, if several."""
+        if self.sharding is None:
+            return jax.device_put(state)
+        return jax.device_put(state, self.sharding)
+
+    def state_shape(self):
+        """The abstract (shape/dtype) train state of all seeds, as the vmapped init would build it
+        (traced once, then kept: the restore target and the compile both need it)."""
+        if self.abstract_state is None:
+            keys = jax.ShapeDtypeStruct((self.num_seeds, 2), jnp.uint32)
+            shape = jax.eval_shape(jax.vmap(self.trainer.init, in_axes=(0, None)), keys,
+                                   self.expert_shape)
+            if self.sharding is not None:
+                shape = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype,
+                                                                    sharding=self.sharding), shape)
+            self.abstract_state = shape
+        return self.abstract_state
+
+    def compile(self) -> float:
+        """Compile ``init``, ``pretrain`` and ``run_chunk`` (vmapped over seeds, the state donated);
+        returns the seconds spent now (0 when they were compiled before)."""
+        if self.chunk is not None:
+            return 0.0
+        trainer = self.trainer
+        start = time.perf_counter()
+        state_shape = self.state_shape()
+        chunk_index = jax.ShapeDtypeStruct((), jnp.int32)
+        # The three compilations are independent and XLA compiles outside the GIL: on 2 cores, doing
+        # them side by side saves about a third of the wall time. The seeds' initial states come from
+        # the single-seed init, stacked: the same values as the vmapped init (a test checks), at a
+        # quarter of its compile time.
+        # Split over devices, every output (state and logs) keeps the seed axis split the same way:
+        # left to XLA, a replicated output (pretrain's fresh optimiser moments) would not fit the
+        # chunk program's input.
+        sharded = {} if self.sharding is None else {"out_shardings": self.sharding}
+        with concurrent.futures.ThreadPoolExecutor(3) as pool:
+            single_init = pool.submit(lambda: jax.jit(trainer.init).lower(
+                jax.ShapeDtypeStruct((2,), jnp.uint32), self.expert_shape).compile())
+            pretrain = pool.submit(lambda: jax.jit(jax.vmap(trainer.pretrain), donate_argnums=0,
+                                                   **sharded).lower(state_shape).compile())
+            chunk = pool.submit(lambda: jax.jit(jax.vmap(trainer.run_chunk, in_axes=(0, None)),
+                                                donate_argnums=0, **sharded)
+                                .lower(state_shape, chunk_index).compile())
+            single_init, self.pretrain, self.chunk = single_init.result(), pretrain.result(), chunk.result()
+
+        def init(seed_keys, expert):
+            states = [single_init(k, expert) for k in seed_keys]
+            return self.place(jax.tree.map(lambda *leaves: jnp.stack(leaves), *states))
+
+        self.init = init
+        self.compile_seconds = time.perf_counter() - start
+        return self.compile_seconds
+
+
+_CACHE: dict[tuple, _Programs] = {}
+
+
+def clear_cache() -> None:
+    """Forget the compiled programs of this process."""
+    _CACHE.clear()
+
+
+def _abstract(tree):
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype), tree)
+
+
+def _programs(config: TrainConfig, num_seeds: int, expert: ExpertDataset) -> tuple[_Programs, bool]:
+    """The (cached) programs of this run, compiled; the flag says whether they were compiled before."""
+    programs = _program_entry(config, num_seeds, expert)
+    return programs, programs.compile() == 0.0
+
+
+def _program_entry(config: TrainConfig, num_seeds: int, expert: ExpertDataset) -> _Programs:
+    key = (json.dumps(to_jsonable(config.to_dict()), sort_keys=True), num_seeds,
+           tuple(expert.observations.shape), tuple(expert.actions.shape))
+    if key not in _CACHE:
+        _CACHE[key] = _Programs(trainer=make_train(config), num_seeds=num_seeds,
+                                expert_shape=_abstract(expert))
+    return _CACHE[key]
+
+
