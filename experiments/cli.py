@@ -32,11 +32,20 @@ FAST_COMPILE = "--xla_backend_optimization_level=1"
 gave the same figures at the same speed (docs/benchmarks.md)."""
 
 
-def host_devices_flag() -> str:
-    """``--xla_force_host_platform_device_count=<cores>``: one XLA CPU device per core, so that the
-    runner splits the seeds over them (:class:`uavjax.runner`); without it XLA runs a vmapped
-    training program of small matrices on about one core."""
-    return f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"
+def host_devices_flag(argv: Sequence[str] | None = None) -> str:
+    """``--xla_force_host_platform_device_count=N``: N XLA CPU devices, so that the runner splits the
+    seeds over them (:mod:`uavjax.programs`); without it XLA runs a vmapped training program of
+    small matrices on about one core. N is ``--devices N`` (or ``--devices=N``) in ``argv`` (default
+    ``sys.argv``), read before the command line is parsed because XLA reads the flag when jax starts
+    its backend; without it, the machine's core count."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    count = os.cpu_count() or 1
+    for i, arg in enumerate(argv):
+        value = arg.split("=", 1)[1] if arg.startswith("--devices=") else (
+            argv[i + 1] if arg == "--devices" and i + 1 < len(argv) else None)
+        if value is not None and value.isdigit() and int(value) >= 1:
+            count = int(value)
+    return f"--xla_force_host_platform_device_count={count}"
 
 
 def default_xla_flags(*flags: str) -> None:

@@ -78,6 +78,9 @@ class Options:
     checkpoint_seconds: float = 30.0
     """without --checkpoint-every: write a checkpoint when this many seconds of training have passed
     since the last one (a kill loses at most that much)"""
+    devices: Optional[int] = None
+    """XLA CPU devices the seeds are split over (default: one per core; each gets an equal share of
+    the seeds, so at most the largest divisor of --seeds is used)"""
     config: Annotated[TrainOptions, tyro.conf.arg(name="")] = dataclasses.field(default_factory=TrainOptions)
 
 
@@ -117,6 +120,15 @@ def prepare(options: Options):
                              "allowed an integer >= 1")
     if not is_integer(options.first_seed, 0):
         raise UsageError(f"--first-seed = {options.first_seed} is invalid: allowed an integer >= 0")
+    if options.devices is not None:
+        import jax
+
+        if not is_integer(options.devices, 1):
+            raise UsageError(f"--devices = {options.devices} is invalid: allowed an integer >= 1")
+        if jax.default_backend() == "cpu" and jax.local_device_count() != options.devices:
+            raise UsageError(f"--devices {options.devices} could not take effect: jax started with "
+                             f"{jax.local_device_count()} CPU device(s) (XLA_FLAGS sets "
+                             "--xla_force_host_platform_device_count; run as python -m experiments.train)")
     if not options.checkpoint_seconds >= 0:
         raise UsageError(f"--checkpoint-seconds = {options.checkpoint_seconds} is invalid: allowed a "
                          "number >= 0")

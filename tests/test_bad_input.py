@@ -203,6 +203,12 @@ CLI_CASES = {
                             "error: --first-seed = -1 is invalid: allowed an integer >= 0"),
     "checkpoint every 0 chunks": (["--checkpoint-every", "0"], 2,
                                   "error: --checkpoint-every = 0 is invalid: allowed an integer >= 1"),
+    "0 devices": (["--devices", "0"], 2, "error: --devices = 0 is invalid: allowed an integer >= 1"),
+    "devices that jax did not start with": (["--devices", "2"], 2,
+                                            "error: --devices 2 could not take effect: jax started with 1 "
+                                            "CPU device(s)"),
+    "negative checkpoint seconds": (["--checkpoint-seconds", "-1"], 2,
+                                    "error: --checkpoint-seconds = -1.0 is invalid: allowed a number >= 0"),
     "expert file missing": (["--algorithm", "td3_bc", "--expert", "{tmp}/missing.npz"], 2,
                             "error: --expert '{tmp}/missing.npz': no such file"),
 }

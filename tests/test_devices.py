@@ -40,3 +40,15 @@ def test_two_devices_match_one(tmp_path):
     for a, b in zip(jax.tree.leaves(one.state.agent.actor), two["actor"]):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(one.logs["eval"]["position_mae"], two["eval"], rtol=1e-4, atol=1e-6)
+
+
+def test_devices_flag_is_read_before_parsing():
+    from experiments.cli import host_devices_flag
+
+    cores = os.cpu_count() or 1
+    assert host_devices_flag(["--algorithm", "td3", "--devices", "3"]) == \
+        "--xla_force_host_platform_device_count=3"
+    assert host_devices_flag(["--devices=5"]).endswith("=5")
+    # not a count: left to the command line's own check (an error naming --devices)
+    assert host_devices_flag(["--devices", "0"]).endswith(f"={cores}")
+    assert host_devices_flag([]).endswith(f"={cores}")
