@@ -48,6 +48,24 @@ def host_devices_flag(argv: Sequence[str] | None = None) -> str:
     return f"--xla_force_host_platform_device_count={count}"
 
 
+def check_devices(devices: int | None) -> None:
+    """Refuse a ``--devices`` that is not a count or that did not take effect (jax started with
+    another number of CPU devices: XLA_FLAGS of the user's own, or a call in a running process)."""
+    if devices is None:
+        return
+    from uavjax.errors import UsageError
+    from uavjax.validation import is_integer
+
+    if not is_integer(devices, 1):
+        raise UsageError(f"--devices = {devices} is invalid: allowed an integer >= 1")
+    import jax
+
+    if jax.default_backend() == "cpu" and jax.local_device_count() != devices:
+        raise UsageError(f"--devices {devices} could not take effect: jax started with "
+                         f"{jax.local_device_count()} CPU device(s) (XLA_FLAGS sets "
+                         "--xla_force_host_platform_device_count; run the command as python -m …)")
+
+
 def default_xla_flags(*flags: str) -> None:
     """Add each ``--name=value`` of ``flags`` (default: :data:`FAST_COMPILE`) to ``XLA_FLAGS`` unless
     ``XLA_FLAGS`` already chooses that name (the user's setting wins). Call before jax computes
@@ -263,5 +281,5 @@ def run_main(cls: Any, argv: Sequence[str] | None, body, *, prog: str, descripti
         return code
 
 
-__all__ = ["host_devices_flag", "box_message", "exit_status", "one_line", "parse", "parse_trajectory_params", "report_error",
+__all__ = ["check_devices", "host_devices_flag", "box_message", "exit_status", "one_line", "parse", "parse_trajectory_params", "report_error",
            "run_main"]

@@ -54,7 +54,7 @@ from pathlib import Path
 from typing import Literal, Optional
 
 from experiments import studies as studies_registry
-from experiments.cli import run_main
+from experiments.cli import check_devices, run_main
 from experiments.flags import EnvFlags, TrainFlags
 from experiments.sweep_plan import PRESETS, Plan, Preset, check_out_dir, make_plan  # noqa: F401
 from experiments.sweep_stages import run_sweep
@@ -106,6 +106,8 @@ class Options:
     """skip finished stages and continue interrupted trainings (--no-resume redoes all)"""
     progress: bool = True
     """progress bars"""
+    devices: Optional[int] = None
+    """XLA CPU devices each training's seeds are split over (default: one per core)"""
     figures: bool = True
     """write the PNG figures"""
     train: TrainFlags = dataclasses.field(default_factory=TrainFlags)
@@ -117,6 +119,7 @@ class Options:
 def sweep(options: Options, argv: list[str]) -> int:
     from uavjax.checkpoint import ConfigMismatchError
 
+    check_devices(options.devices)
     plan = make_plan(options, argv)
     check_out_dir(plan.out)
     try:

@@ -34,7 +34,7 @@ from typing import Annotated, Optional
 
 import tyro
 
-from experiments.cli import parse_trajectory_params, run_main
+from experiments.cli import check_devices, parse_trajectory_params, run_main
 from experiments.flags import TrainOptions
 from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
@@ -120,15 +120,7 @@ def prepare(options: Options):
                              "allowed an integer >= 1")
     if not is_integer(options.first_seed, 0):
         raise UsageError(f"--first-seed = {options.first_seed} is invalid: allowed an integer >= 0")
-    if options.devices is not None:
-        import jax
-
-        if not is_integer(options.devices, 1):
-            raise UsageError(f"--devices = {options.devices} is invalid: allowed an integer >= 1")
-        if jax.default_backend() == "cpu" and jax.local_device_count() != options.devices:
-            raise UsageError(f"--devices {options.devices} could not take effect: jax started with "
-                             f"{jax.local_device_count()} CPU device(s) (XLA_FLAGS sets "
-                             "--xla_force_host_platform_device_count; run as python -m experiments.train)")
+    check_devices(options.devices)
     if not options.checkpoint_seconds >= 0:
         raise UsageError(f"--checkpoint-seconds = {options.checkpoint_seconds} is invalid: allowed a "
                          "number >= 0")

@@ -235,7 +235,7 @@ def test_cli_reports_the_stop_in_one_line_with_exit_status_1(reference, programs
     out = tmp_path / "out"
     with faulty_chunk(monkeypatch, programs, 1, None, _actor_params_out):
         rc = main(["--out", str(out), "--seeds", "2", "--expert", str(expert_path), "--no-progress",
-                   *flags])
+                   "--checkpoint-every", "1", *flags])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 1
     assert err[-1].startswith("error: non-finite values in round 3 (episodes 12-15; chunk 1")

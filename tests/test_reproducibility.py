@@ -126,8 +126,10 @@ def test_single_seed_run_matches_the_vmapped_seed_within_tolerance(first, tmp_pa
             worst = max(worst, float(np.max(np.abs(a.astype(np.float64) - b), initial=0.0)))
         else:  # keys, counters, replay indices and episode steps are exact
             np.testing.assert_array_equal(b, a, err_msg=jax.tree_util.keystr(path))
-    # The start (init + behaviour cloning) is exact; only the online updates drift.
-    assert json.dumps(single.logs["bc_loss"][0]) == json.dumps(first.logs["bc_loss"][1])
+    # The start (init + behaviour cloning) agrees to float rounding: exact on some CPUs, on others
+    # (this project's 2-core machine, also at the commit that introduced the test) XLA's batch-1
+    # program rounds a BC loss in its last digit.
+    np.testing.assert_allclose(single.logs["bc_loss"][0], first.logs["bc_loss"][1], rtol=1e-6)
     np.testing.assert_allclose(single.logs["eval"]["position_mae"][0], first.logs["eval"]["position_mae"][1],
                                rtol=1e-5)
     print(f"single-seed vs vmapped max |difference| over float leaves: {worst:.3g}")

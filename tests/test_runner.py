@@ -142,6 +142,22 @@ def test_checkpoint_every(full, tmp_path):
     assert leaves_equal(result.state, reference.state)
 
 
+def test_checkpoint_interval(full, tmp_path):
+    """The time rule: an interval longer than the run saves only the start and the end; an
+    interval of 0 saves after every chunk (the kept ones: the latest 3)."""
+    reference, _ = full
+    result = run_training(CONFIG, SEEDS, tmp_path / "long", expert=EXPERT, progress=False,
+                          checkpoint_every=None, checkpoint_interval=1e9)
+    with Checkpointer(tmp_path / "long" / CONFIG.algorithm / "checkpoints") as ckpt:
+        assert ckpt.steps == [0, CONFIG.num_chunks]
+    assert leaves_equal(result.state, reference.state)
+    result = run_training(CONFIG, SEEDS, tmp_path / "zero", expert=EXPERT, progress=False,
+                          checkpoint_every=None, checkpoint_interval=0.0)
+    with Checkpointer(tmp_path / "zero" / CONFIG.algorithm / "checkpoints") as ckpt:
+        assert ckpt.steps == list(range(CONFIG.num_chunks + 1))[-3:]
+    assert leaves_equal(result.state, reference.state)
+
+
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_damaged_latest_checkpoint_falls_back_to_the_previous(full, tmp_path):
     reference, _ = full

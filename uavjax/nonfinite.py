@@ -51,11 +51,23 @@ def _nonfinite_groups(host_state: TrainState, seed_index: int) -> list[str]:
     return bad
 
 
+def has_nonfinite(round_logs, eval_log) -> bool:
+    """Whether a chunk's logs show a fault: a flagged round (``RoundLog.nonfinite``: a non-finite
+    action, loss or parameter within it), a non-finite training return, an infinite loss or mean Q
+    (NaN there means "no update"), or a non-finite evaluation."""
+    r = {f: np.asarray(getattr(round_logs, f)) for f in ROUND_FIELDS}
+    bad = np.any(r["nonfinite"] > 0) or not np.all(np.isfinite(r["return_mean"]))
+    bad = bad or not np.all(np.isfinite(r["return_std"]))
+    bad = bad or any(np.any(np.isinf(r[f])) for f in ("critic_loss", "actor_loss", "q_mean"))
+    return bool(bad or not all(np.all(np.isfinite(np.asarray(getattr(eval_log, f)))) for f in EVAL_FIELDS))
+
+
 def check_finite(host_state, round_logs, eval_log, *, config, seeds, chunk, last_good_step,
                   checkpoint_dir) -> None:
     """Raise :class:`NonFiniteError` for the first seed with a non-finite value in this chunk
-    (``round_logs``/``eval_log`` are ``None`` after pre-training and where only the state is
-    scanned, ``host_state`` is ``None`` where only the logs are)."""
+    (``round_logs``/``eval_log`` are ``None`` after pre-training; ``host_state`` is ``None`` where
+    only the logs are checked: the runner scans the state where the logs flag a fault, see
+    :func:`has_nonfinite`, and before every checkpoint)."""
     for i, seed in enumerate(seeds):
         quantities = [] if host_state is None else _nonfinite_groups(host_state, i)
         first_round = None

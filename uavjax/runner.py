@@ -50,7 +50,7 @@ from uavjax.checkpoint import Checkpointer, CheckpointError, ConfigMismatchError
 from uavjax.config import TrainConfig
 from uavjax.experts import ExpertDataset
 from uavjax.io import atomic_text, to_jsonable
-from uavjax.nonfinite import NonFiniteError, check_finite
+from uavjax.nonfinite import NonFiniteError, check_finite, has_nonfinite
 from uavjax.policy import load_policy, save_policy
 from uavjax.programs import _CACHE, _Programs, _abstract, _program_entry, _programs, clear_cache  # noqa: F401
 from uavjax.run_dir import OutputError, check_output_dir, check_run_dir, normalise_seeds, prepare_run_dir
@@ -224,20 +224,23 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                 state, (round_logs, eval_log) = programs.chunk(state, jnp.int32(chunk))
                 round_logs, eval_log = jax.device_get((round_logs, eval_log))  # waits for the chunk
                 run_seconds += time.perf_counter() - t
-                check_finite(None, round_logs, eval_log, config=config, seeds=seeds, chunk=chunk,
+                flagged = has_nonfinite(round_logs, eval_log)
+                stopping = stop_after_chunks is not None and chunk + 1 - start_chunk >= stop_after_chunks
+                due = ((checkpoint_every is not None and (chunk + 1) % checkpoint_every == 0)
+                       or (checkpoint_interval is not None
+                           and time.perf_counter() - last_save >= checkpoint_interval))
+                host = None
+                if flagged or due or chunk + 1 == config.num_chunks or stopping:
+                    # The state is scanned where it is written, and where the logs flag a fault (to
+                    # name the quantities): no view of the donated buffers is left behind.
+                    t = time.perf_counter()
+                    host = jax.tree.map(host_copy, state)
+                    run_seconds += time.perf_counter() - t
+                check_finite(host, round_logs, eval_log, config=config, seeds=seeds, chunk=chunk,
                               last_good_step=ckpt.latest_step, checkpoint_dir=ckpt_dir)
                 append(logs, round_logs, eval_log)
                 chunk += 1
-                stopping = stop_after_chunks is not None and chunk - start_chunk >= stop_after_chunks
-                due = ((checkpoint_every is not None and chunk % checkpoint_every == 0)
-                       or (checkpoint_interval is not None
-                           and time.perf_counter() - last_save >= checkpoint_interval))
-                if due or chunk == config.num_chunks or stopping:
-                    t = time.perf_counter()
-                    host = jax.tree.map(host_copy, state)  # no view of the donated buffers left behind
-                    run_seconds += time.perf_counter() - t
-                    check_finite(host, None, None, config=config, seeds=seeds, chunk=chunk - 1,
-                                  last_good_step=ckpt.latest_step, checkpoint_dir=ckpt_dir)
+                if host is not None:
                     t = time.perf_counter()
                     ckpt.save(chunk, host, config=config, seeds=seeds, logs=logs,
                               expert_sha256=expert_sha)
