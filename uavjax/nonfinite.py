@@ -51,15 +51,25 @@ def _nonfinite_groups(host_state: TrainState, seed_index: int) -> list[str]:
     return bad
 
 
+LOSS_FIELDS = (("critic_loss", "critic loss"), ("actor_loss", "actor loss"), ("q_mean", "mean Q"))
+
+
+def _flagged_rounds(r: dict) -> np.ndarray:
+    """Per round (last axis): flagged (``RoundLog.nonfinite``: a non-finite action, loss or
+    parameter within it), a non-finite training return, or an infinite loss or mean Q (NaN there
+    means "no update in this round": warm-up, policy delay)."""
+    flagged = (r["nonfinite"] > 0) | ~np.isfinite(r["return_mean"]) | ~np.isfinite(r["return_std"])
+    for f, _ in LOSS_FIELDS:
+        flagged |= np.isinf(r[f])
+    return flagged
+
+
 def has_nonfinite(round_logs, eval_log) -> bool:
-    """Whether a chunk's logs show a fault: a flagged round (``RoundLog.nonfinite``: a non-finite
-    action, loss or parameter within it), a non-finite training return, an infinite loss or mean Q
-    (NaN there means "no update"), or a non-finite evaluation."""
+    """Whether a chunk's logs (all seeds) show a fault: a flagged round (:func:`_flagged_rounds`) or
+    a non-finite evaluation."""
     r = {f: np.asarray(getattr(round_logs, f)) for f in ROUND_FIELDS}
-    bad = np.any(r["nonfinite"] > 0) or not np.all(np.isfinite(r["return_mean"]))
-    bad = bad or not np.all(np.isfinite(r["return_std"]))
-    bad = bad or any(np.any(np.isinf(r[f])) for f in ("critic_loss", "actor_loss", "q_mean"))
-    return bool(bad or not all(np.all(np.isfinite(np.asarray(getattr(eval_log, f)))) for f in EVAL_FIELDS))
+    return bool(_flagged_rounds(r).any()
+                or not all(np.all(np.isfinite(np.asarray(getattr(eval_log, f)))) for f in EVAL_FIELDS))
 
 
 def check_finite(host_state, round_logs, eval_log, *, config, seeds, chunk, last_good_step,
@@ -73,13 +83,8 @@ def check_finite(host_state, round_logs, eval_log, *, config, seeds, chunk, last
         first_round = None
         if round_logs is not None:
             r = {f: np.asarray(getattr(round_logs, f))[i] for f in ROUND_FIELDS}
-            flagged = (r["nonfinite"] > 0) | ~np.isfinite(r["return_mean"]) | ~np.isfinite(r["return_std"])
-            for f, name in (("critic_loss", "critic loss"), ("actor_loss", "actor loss"),
-                            ("q_mean", "mean Q")):
-                inf = np.isinf(r[f])  # NaN means "no update in this round" (warm-up, policy delay)
-                if inf.any():
-                    quantities.append(name)
-                flagged |= inf
+            flagged = _flagged_rounds(r)
+            quantities += [name for f, name in LOSS_FIELDS if np.isinf(r[f]).any()]
             if (~np.isfinite(r["return_mean"])).any():
                 quantities.append("training return")
             if flagged.any():
