@@ -9,8 +9,11 @@ Behaviour-cloning agents (``td3_bc``, ``td3_lstm_bc``) need expert data: ``--exp
 them) collects it with the observation-only PD controller (:func:`uavjax.experts.build`: half the
 episodes from rest, half from random starts, its actions executed with Gaussian noise of std
 ``--expert-noise``, each state labelled with the controller's clean action, DAgger-style), and saves
-it as ``DIR/expert_pd.npz`` (reused by a later run with the same settings); ``--expert PATH`` loads a
-dataset saved by :func:`uavjax.experts.save`.
+it as ``DIR/expert_pd.npz`` (reused by a later run with the same settings); ``pd_linear`` and
+``pd_weak`` (:data:`uavjax.experts.CONTROLLER_EXPERTS`) are collected the same way into
+``DIR/expert_<name>.npz``; ``--expert DIR/<algorithm>/seed_<i>`` collects a trained policy the same
+way (``DIR/expert_policy.npz``); ``--expert FILE`` loads a dataset saved by
+:func:`uavjax.experts.save`.
 
 An ``--out`` that holds a run of another config (or other seeds, or other expert data) is refused,
 naming the differing fields, unless ``--overwrite`` is given; ``--no-resume`` starts this same run over.
@@ -55,8 +58,9 @@ class Options:
     first_seed: int = 0
     """seeds are first_seed … first_seed + seeds - 1"""
     expert: Optional[str] = None
-    """expert data for td3_bc / td3_lstm_bc: 'pd' (collect with the observation-only PD controller;
-    the default for them) or the path of a saved dataset"""
+    """expert data for td3_bc / td3_lstm_bc: a controller to collect them with ('pd', the
+    observation-only PD, the default; 'pd_linear'; 'pd_weak'), a trained policy's directory
+    (DIR/<algorithm>/seed_<i>), or the path of a saved dataset"""
     expert_episodes: int = 64
     """episodes collected by --expert pd (half from rest, half from random starts)"""
     expert_noise: float = 0.5
@@ -92,17 +96,45 @@ def build_config(options: Options) -> TrainConfig:
     return TrainConfig(env=EnvConfig(**env), **fields)
 
 
-def make_pd_expert(config: TrainConfig, out: Path, episodes: int, noise: float, seed: int):
-    """``out/expert_pd.npz``: the observation-only PD controller on the training task
-    (:func:`uavjax.experts.build`), reused if the same settings made it."""
+def make_controller_expert(name: str, config: TrainConfig, out: Path, episodes: int, noise: float,
+                           seed: int):
+    """``out/expert_<name>.npz``: the controller ``name`` (:data:`uavjax.experts.CONTROLLER_EXPERTS`)
+    on the training task (:func:`uavjax.experts.build`), reused if the same settings made it."""
     from uavjax import experts
 
-    path = out / EXPERT_FILE
-    wanted = {"source": "pd_controller(mode='observation')", "seed": seed, "num_episodes": episodes,
+    path = out / (EXPERT_FILE if name == "pd" else f"expert_{name}.npz")
+    source = "pd_controller(mode='observation')" if name == "pd" else name
+    wanted = {"source": source, "seed": seed, "num_episodes": episodes,
               "execution_noise_std": noise, "env": config.env.replace(action_noise_std=0.0).to_dict()}
     dataset, _ = experts.load_or_build(path, wanted, lambda: experts.build(
-        config.env, [experts.pd_expert(config.env)], episodes, execution_noise_std=noise, seed=seed,
-        description="the observation-only PD controller"))
+        config.env, [experts.controller_expert(name, config.env)], episodes, execution_noise_std=noise,
+        seed=seed, description=experts.CONTROLLER_EXPERTS[name]))
+    return dataset, path
+
+
+def make_policy_expert(policy_path: Path, config: TrainConfig, out: Path, episodes: int, noise: float,
+                       seed: int):
+    """``out/expert_policy.npz``: the trained policy at ``policy_path`` (a ``DIR/<algorithm>/seed_<i>``
+    of this command, or its ``policy/``) collected on the training task exactly as a controller
+    expert is; reused while the policy's parameters and the settings are the same."""
+    import json
+
+    from uavjax import experts
+    from uavjax.policy import META_FILE, PolicyError, load_policy
+
+    try:
+        policy = load_policy(policy_path)
+    except PolicyError as e:
+        raise UsageError(f"--expert {policy_path}: {e}") from None
+    params_sha = json.loads((policy.path / META_FILE).read_text())["params_sha256"]
+    path = out / "expert_policy.npz"
+    wanted = {"source": f"policy {policy.config.algorithm}", "policy_sha256": params_sha,
+              "seed": seed, "num_episodes": episodes, "execution_noise_std": noise,
+              "env": config.env.replace(action_noise_std=0.0).to_dict()}
+    dataset, _ = experts.load_or_build(path, wanted, lambda: experts.build(
+        config.env, [experts.from_policy(policy, f"{policy.config.algorithm} policy")], episodes,
+        execution_noise_std=noise, seed=seed,
+        description=f"the trained {policy.config.algorithm} policy {policy_path}"))
     return dataset, path
 
 
@@ -132,18 +164,22 @@ def prepare(options: Options):
         check_run_dir(options.out, config, seeds)
     expert = None
     if config.uses_bc:
-        spec = options.expert or "pd"
-        if spec != "pd" and not Path(spec).is_file():
-            raise UsageError(f"--expert {spec!r}: no such file (use 'pd' or the path of a dataset "
-                             "saved by uavjax.experts.save)")
-        if spec == "pd":
-            expert, path = make_pd_expert(config, options.out, options.expert_episodes,
-                                          options.expert_noise, options.expert_seed)
-            print(f"expert: {expert.num_episodes} PD episodes in {path}", file=sys.stderr)
-        else:
-            from uavjax import experts
+        from uavjax import experts
 
+        spec = options.expert or "pd"
+        sizes = (config, options.out, options.expert_episodes, options.expert_noise, options.expert_seed)
+        if spec in experts.CONTROLLER_EXPERTS:
+            expert, path = make_controller_expert(spec, *sizes)
+            print(f"expert: {expert.num_episodes} episodes of {spec} in {path}", file=sys.stderr)
+        elif Path(spec).is_dir():
+            expert, path = make_policy_expert(Path(spec), *sizes)
+            print(f"expert: {expert.num_episodes} episodes of the policy {spec} in {path}", file=sys.stderr)
+        elif Path(spec).is_file():
             expert = experts.load(spec)
+        else:
+            raise UsageError(f"--expert {spec!r}: not a controller, directory or file (allowed: "
+                             f"{', '.join(experts.CONTROLLER_EXPERTS)}, a policy directory "
+                             "DIR/<algorithm>/seed_<i>, or a dataset saved by uavjax.experts.save)")
     elif options.expert is not None:
         print(f"note: --expert is ignored: {config.algorithm} does not clone an expert", file=sys.stderr)
     return config, seeds, expert

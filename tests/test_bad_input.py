@@ -210,7 +210,9 @@ CLI_CASES = {
     "negative checkpoint seconds": (["--checkpoint-seconds", "-1"], 2,
                                     "error: --checkpoint-seconds = -1.0 is invalid: allowed a number >= 0"),
     "expert file missing": (["--algorithm", "td3_bc", "--expert", "{tmp}/missing.npz"], 2,
-                            "error: --expert '{tmp}/missing.npz': no such file"),
+                            "error: --expert '{tmp}/missing.npz': not a controller, directory or file"),
+    "expert policy directory damaged": (["--algorithm", "td3_bc", "--expert", "{tmp}"], 2,
+                                        "error: --expert {tmp}: {tmp} is not a complete policy"),
 }
 
 

@@ -166,3 +166,30 @@ def test_arguments_are_validated():
         pd_gains(0.1, pole=1.0)
     with pytest.raises(TypeError):
         pd_controller(object())
+
+
+def test_weak_pd_in_numpy_scores_the_issue_figure():
+    """The weak PD written out in plain numpy (a_lin = 6 (r - p) + 4 ((r - r_prev)/dt - v), ŵ = 0 at
+    the first step; a_ang = -4 Θ - 4 ω; clipped to ±5), flown in the numpy twin of SPEC on the spiral
+    from rest: the library's controller gives the same action at every step, and the MAE is the
+    0.0699 an independent implementation measured (issue 12)."""
+    from experiments.numpy_env import NumpyTrackingEnv
+    from uavjax.control import weak_pd_controller
+
+    init, apply = weak_pd_controller(EnvConfig())
+    apply = jax.jit(apply)
+    env = NumpyTrackingEnv(1)
+    s, obs = env.reset()
+    carry = init(jnp.asarray(obs[0], jnp.float32))
+    prev, errors = obs[0, 12:15].copy(), []
+    for _ in range(200):
+        o = obs[0]
+        w = (o[12:15] - prev) / 0.1
+        expected = np.clip(np.concatenate([6 * (o[12:15] - o[0:3]) + 4 * (w - o[3:6]),
+                                           -4 * o[6:9] - 4 * o[9:12]]), -5, 5)
+        action, carry = apply(carry, jnp.asarray(o, jnp.float32))
+        np.testing.assert_allclose(np.asarray(action), expected, rtol=1e-4, atol=1e-4)
+        prev = o[12:15].copy()
+        s, obs = env.step(s, expected[None])[:2]
+        errors.append(np.abs(s.p - env.target(s.t)[0]))
+    assert np.mean(errors) == pytest.approx(0.0699, abs=1e-4)

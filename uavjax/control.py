@@ -231,6 +231,42 @@ def pd_controller(
     return init, apply
 
 
+WEAK_PD_GAINS = dict(kp=6.0, kd=4.0, kp_att=4.0, kd_att=4.0)
+"""Gains of :func:`weak_pd_controller` (1/s², 1/s): deliberately soft, so that a cloned copy of it
+leaves room above it for the online phase (issue 12: 0.0699 on the spiral at dt 0.1, against the
+optimal-control limit 0.0387)."""
+
+
+def weak_pd_controller(
+    env_config: EnvConfig | UAVTrackingEnv,
+) -> tuple[Callable[[jax.Array], jax.Array], Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array]]]:
+    """A plain, sub-optimal PD with velocity feedforward only, as ``(init, apply)`` (``pd_weak``):
+
+        a_lin = clip(6 (r_t - p) + 4 (ŵ_t - v), ±5),   ŵ_t = (r_t - r_{t-1}) / dt  (0 at the first step)
+        a_ang = clip(-4 Θ - 4 ω, ±5)
+
+    with ``r_t`` the observed target. No prediction, no acceleration feedforward, no braking limiter:
+    it lags the reference. The carry is the previous observed target (the first one at the start, so
+    that ŵ_0 = 0).
+    """
+    dt = jnp.float32(_config_of(env_config).dt)
+    g = WEAK_PD_GAINS
+
+    def init(first_obs: jax.Array) -> jax.Array:
+        return jnp.asarray(first_obs, jnp.float32)[12:15]
+
+    def apply(prev_target: jax.Array, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        obs = jnp.asarray(obs, jnp.float32)
+        p, v, att, omega, target = obs[0:3], obs[3:6], obs[6:9], obs[9:12], obs[12:15]
+        w = (target - prev_target) / dt
+        a_lin = g["kp"] * (target - p) + g["kd"] * (w - v)
+        a_ang = -g["kp_att"] * att - g["kd_att"] * omega
+        action = jnp.clip(jnp.concatenate([a_lin, a_ang]), -ACTION_BOUND, ACTION_BOUND)
+        return action.astype(jnp.float32), target
+
+    return init, apply
+
+
 def evaluate_policy(
     env_config: EnvConfig | UAVTrackingEnv,
     init: evaluation.PolicyInit,

@@ -171,6 +171,28 @@ def pd_expert(env_config: EnvConfig, gains=None, name: str = "PD (observation-on
     return (name, *control.pd_controller(env_config, "observation", gains))
 
 
+CONTROLLER_EXPERTS: dict[str, str] = {
+    "pd": "the observation-only PD controller with its deadbeat gains",
+    "pd_linear": "the plain linear PD",
+    "pd_weak": "the weak PD (velocity feedforward only, kp 6, kd 4)",
+}
+"""The classical controllers that may be cloned, by name (:func:`controller_expert`), with a phrase
+for reports. Their scores on the spiral at dt 0.1 from rest: 0.0398, 0.0417, 0.0699 (the
+optimal-control limit: 0.0387)."""
+
+
+def controller_expert(name: str, env_config: EnvConfig) -> Expert:
+    """The controller ``name`` of :data:`CONTROLLER_EXPERTS`, built for ``env_config`` (its dt)."""
+    from uavjax import control
+
+    if name not in CONTROLLER_EXPERTS:
+        raise ValueError(f"expert {name!r} is unknown: allowed one of {tuple(CONTROLLER_EXPERTS)}")
+    if name == "pd_weak":
+        return (name, *control.weak_pd_controller(env_config))
+    return pd_expert(env_config, control.linear_pd_gains(env_config.dt) if name == "pd_linear" else None,
+                     name)
+
+
 def from_policy(policy, name: str | None = None) -> Expert:
     """A trained policy (a :class:`~uavjax.policy.Policy`, e.g. from :func:`uavjax.load_policy`) as
     an expert."""

@@ -33,6 +33,7 @@ import tyro
 
 from experiments.studies import args_dict, args_from_dict
 from uavjax import algorithms
+from uavjax import experts as _experts
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.errors import UsageError
 from uavjax.io import atomic_write, write_json
@@ -66,8 +67,7 @@ METHOD_DESCRIPTIONS: dict[str, str] = {
 }
 """One phrase per :data:`METHODS` entry for reports (``{episodes}``: the online episodes)."""
 
-EXPERTS: dict[str, str] = {"pd": "the observation-only PD controller with its deadbeat gains",
-                           "pd_linear": "the plain linear PD"}
+EXPERTS: dict[str, str] = dict(_experts.CONTROLLER_EXPERTS)
 """The experts a study can clone, with a phrase for reports."""
 
 
@@ -137,10 +137,7 @@ def conditions(noise_episodes: int):
 
 def expert_source(name: str, env_config: EnvConfig):
     """The expert ``name`` built for ``env_config``'s dt (``(name, init, apply)``)."""
-    from uavjax import control, experts
-
-    return experts.pd_expert(env_config, control.linear_pd_gains(env_config.dt) if name == "pd_linear"
-                             else None, name)
+    return _experts.controller_expert(name, env_config)
 
 
 def _mae(metrics: dict) -> float:
