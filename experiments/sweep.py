@@ -6,7 +6,8 @@ The pipeline of the paper's Section 4.3, one stage after the other, each printed
    with a progress bar per training);
 2. build the expert dataset (``DIR/expert/expert.npz``, with its metadata): ``--expert trained`` rolls
    out the trained TD3 and TD3-LSTM policies (the best seed of each by its training-task position MAE,
-   or all seeds with ``--expert-policies all``), ``--expert pd`` the observation-only PD controller,
+   or all seeds with ``--expert-policies all``), ``--expert pd`` the observation-only PD controller
+   (``pd_linear``, ``pd_weak``: the weaker PDs of :data:`uavjax.experts.CONTROLLER_EXPERTS`),
    ``--expert PATH`` loads a dataset saved by :func:`uavjax.experts.save`. Collection is DAgger-style
    (executed actions carry Gaussian noise of std ``--expert-noise``, labels are the expert's clean
    actions) from rest starts and random starts, half each;
@@ -80,9 +81,9 @@ class Options:
     """training episodes per seed for every algorithm (rounded up to a multiple of num_envs);
     default: the preset's per-algorithm numbers"""
     expert: Optional[str] = None
-    """BC expert: 'pd' (observation-only PD controller), 'trained' (the trained TD3 and TD3-LSTM
-    policies; trains them if needed) or the path of a saved dataset (default: the preset's:
-    quick/smoke pd, paper trained)"""
+    """BC expert: 'pd' (observation-only PD controller), 'pd_linear', 'pd_weak' (weaker PDs that
+    leave room), 'trained' (the trained TD3 and TD3-LSTM policies; trains them if needed) or the
+    path of a saved dataset (default: the preset's: quick/smoke pd, paper trained)"""
     expert_policies: Literal["best", "all"] = "best"
     """--expert trained: the best seed of each of TD3/TD3-LSTM (by training-task position MAE) or all
     their seeds"""

@@ -16,6 +16,7 @@ from uavjax import algorithms
 from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.errors import UsageError
+from uavjax.experts import CONTROLLER_EXPERTS
 from uavjax.io import file_digest, read_json, write_json
 from uavjax.suite import Condition, normal_condition, paper_conditions
 
@@ -140,9 +141,10 @@ def make_plan(options, argv: list[str] | None = None) -> Plan:
         raise UsageError(f"--seeds = {seeds} is invalid: allowed an integer >= 1")
     expert_spec = options.expert or preset.expert
     uses_bc = any(algorithms.get(a).clones_expert for a in reported)
-    if uses_bc and expert_spec not in ("pd", "trained") and not Path(expert_spec).is_file():
-        raise UsageError(f"--expert {expert_spec!r}: no such file (use 'pd', 'trained' or the path of a "
-                         "dataset saved by uavjax.experts.save)")
+    named = (*CONTROLLER_EXPERTS, "trained")
+    if uses_bc and expert_spec not in named and not Path(expert_spec).is_file():
+        raise UsageError(f"--expert {expert_spec!r}: no such file (use one of {', '.join(named)} or the "
+                         "path of a dataset saved by uavjax.experts.save)")
     trained = set(reported)
     if uses_bc and expert_spec == "trained":
         extra = [a for a in EXPERT_SOURCES if a not in trained]
@@ -182,13 +184,13 @@ def make_plan(options, argv: list[str] | None = None) -> Plan:
     if uses_bc:
         n = options.expert_episodes if options.expert_episodes is not None else preset.expert_episodes
         noise = options.expert_noise if options.expert_noise is not None else preset.expert_noise
-        if n < 2 and expert_spec in ("pd", "trained"):
+        if n < 2 and expert_spec in named:
             raise UsageError(f"--expert-episodes = {n} is invalid: allowed an integer >= 2")
         if not noise >= 0:
             raise UsageError(f"--expert-noise = {noise} is invalid: allowed a number >= 0")
         expert = {"spec": expert_spec, "episodes": n, "execution_noise_std": float(noise),
                   "seed": options.expert_seed, "policies": options.expert_policies}
-        if expert_spec not in ("pd", "trained"):
+        if expert_spec not in named:
             expert = {"spec": "file", "path": str(Path(expert_spec).resolve()),
                       "sha256": file_digest(expert_spec)}
     noise_seeds = options.noise_seeds if options.noise_seeds is not None else preset.noise_seeds

@@ -107,7 +107,9 @@ def expert_stage(plan: Plan, markers: dict[str, dict], resume: bool, stages: Sta
     if spec["spec"] == "file":
         wanted = {"sweep_source": f"file {spec['path']}", "sweep_file_sha256": spec["sha256"]}
     else:
-        sources = (["pd_controller(mode='observation')"] if spec["spec"] == "pd" else
+        controller = spec["spec"] in experts.CONTROLLER_EXPERTS
+        sources = (["pd_controller(mode='observation')" if spec["spec"] == "pd" else spec["spec"]]
+                   if controller else
                    [f"{alg}/seed_{s}" for alg, s in _expert_policies(plan, markers, spec["policies"])])
         policy_digests = {src: file_digest(plan.out / src / "policy" / "policy.json")
                           for src in sources if spec["spec"] == "trained"}
@@ -130,8 +132,9 @@ def expert_stage(plan: Plan, markers: dict[str, dict], resume: bool, stages: Sta
         dataset, _ = experts.load_or_build(path, wanted, lambda: dataset, reuse=False)
     else:
         n, noise = spec["episodes"], spec["execution_noise_std"]
-        if spec["spec"] == "pd":
-            who, sources_ = "the observation-only PD controller", [experts.pd_expert(plan.train_env)]
+        if controller:
+            who = experts.CONTROLLER_EXPERTS[spec["spec"]]
+            sources_ = [experts.controller_expert(spec["spec"], plan.train_env)]
         else:
             who = "the trained policies " + ", ".join(wanted["sweep_sources"])
             sources_ = [experts.from_policy(load_policy(plan.out / src / "policy"), src)

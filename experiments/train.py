@@ -199,7 +199,10 @@ def train(options: Options) -> int:
                                                else None), overwrite=options.overwrite)
     for seed, m in zip(result.seeds, result.metrics):
         mae = m["evaluation"]["position"]["mae"]["overall"]
-        print(f"seed {seed}: position MAE {mae:.4f} (overall, training task)  {result.run_dir / f'seed_{seed}'}")
+        start = m["training"].get("bc_start_eval")
+        since = f", from {start['position_mae']:.4f} after cloning" if start else ""
+        print(f"seed {seed}: position MAE {mae:.4f} (overall, training task{since})  "
+              f"{result.run_dir / f'seed_{seed}'}")
     print(f"compile {result.compile_seconds:.1f} s, run {result.run_seconds:.1f} s, "
           f"checkpoints {result.checkpoint_seconds:.1f} s")
     return 0

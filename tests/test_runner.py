@@ -94,6 +94,18 @@ def test_outputs(full):
         np.testing.assert_allclose(evaluation["position"]["mae"]["overall"],
                                    metrics["training"]["final_eval"]["position_mae"], rtol=1e-6)
         assert metrics["timing_seconds"]["compile"] == result.compile_seconds
+    # The cloned actor's evaluation, before the online phase: one seed's init + pretrain + evaluate
+    # on its own (unvmapped) gives the same figures.
+    from uavjax.trainer import make_train
+
+    trainer = make_train(CONFIG)
+    start = jax.jit(lambda key: trainer.evaluate(trainer.pretrain(trainer.init(key, EXPERT))[0].agent.actor))
+    for i, seed in enumerate(SEEDS):
+        expected = start(jax.random.PRNGKey(seed))
+        training = json.loads((result.seed_dirs[i] / "metrics.json").read_text())["training"]
+        got = training["bc_start_eval"]["position_mae"]
+        np.testing.assert_allclose(got, float(expected.position_mae), rtol=1e-5)
+        assert got != training["final_eval"]["position_mae"]  # the online phase moved the actor
 
 
 def test_progress_bar_and_timings_are_shown(full):

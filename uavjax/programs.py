@@ -31,6 +31,7 @@ class _Programs:
     chunk: Any = None
     compile_seconds: float = 0.0
     evaluate_policy: Any = None
+    evaluate_actors: Any = None
     abstract_state: Any = None
     sharding: Any = None
 
@@ -84,7 +85,11 @@ class _Programs:
         # left to XLA, a replicated output (pretrain's fresh optimiser moments) would not fit the
         # chunk program's input.
         sharded = {} if self.sharding is None else {"out_shardings": self.sharding}
-        with concurrent.futures.ThreadPoolExecutor(3) as pool:
+        with concurrent.futures.ThreadPoolExecutor(4) as pool:
+            # BC agents: the cloned actors are evaluated once, before the online phase (their start).
+            evaluate = (pool.submit(lambda: jax.jit(jax.vmap(trainer.evaluate))
+                                    .lower(state_shape.agent.actor).compile())
+                        if trainer.config.uses_bc and trainer.config.bc_steps else None)
             single_init = pool.submit(lambda: jax.jit(trainer.init).lower(
                 jax.ShapeDtypeStruct((2,), jnp.uint32), self.expert_shape).compile())
             pretrain = pool.submit(lambda: jax.jit(jax.vmap(trainer.pretrain), donate_argnums=0,
@@ -93,6 +98,7 @@ class _Programs:
                                                 donate_argnums=0, **sharded)
                                 .lower(state_shape, chunk_index).compile())
             single_init, self.pretrain, self.chunk = single_init.result(), pretrain.result(), chunk.result()
+            self.evaluate_actors = None if evaluate is None else evaluate.result()
 
         def init(seed_keys, expert):
             states = [single_init(k, expert) for k in seed_keys]

@@ -24,7 +24,8 @@ An output directory that cannot be written or holds another run is refused first
   random warm-up steps the round ran, :class:`~uavjax.trainer.RoundLog`) with the deterministic
   evaluation of the chunk's end on the chunk's last round;
 * ``bc_loss.csv`` (behaviour-cloning agents): the pre-training loss per step;
-* ``metrics.json``: SPEC §4 metrics of the *loaded* policy (its functional form scanned by
+* ``metrics.json`` (with, for BC agents, ``training.bc_start_eval``: the cloned actor's deterministic
+  evaluation before the online phase): SPEC §4 metrics of the *loaded* policy (its functional form scanned by
   :mod:`uavjax.evaluation`) on the training task, deterministic, from rest, without action noise,
   plus the run's timings.
 
@@ -202,6 +203,9 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
             run_seconds += time.perf_counter() - t
             logs = empty_logs(S)
             logs["bc_loss"] = np.asarray(bc_losses).tolist()
+            if programs.evaluate_actors is not None:  # the cloned policy: where the online phase starts
+                start = jax.device_get(programs.evaluate_actors(state.agent.actor))
+                logs["bc_start"] = {f: np.asarray(getattr(start, f)).tolist() for f in EVAL_FIELDS}
             check_finite(host, None, None, config=config, seeds=seeds, chunk=-1, last_good_step=None,
                           checkpoint_dir=ckpt_dir)
             t = time.perf_counter()
@@ -337,6 +341,8 @@ def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str 
                 "final_return_mean": logs["rounds"]["return_mean"][i][-1],
                 "final_eval": {f: logs["eval"][f][i][-1] for f in EVAL_FIELDS},
                 "bc_loss_final": logs["bc_loss"][i][-1] if logs["bc_loss"] and logs["bc_loss"][i] else None,
+                "bc_start_eval": ({f: logs["bc_start"][f][i] for f in EVAL_FIELDS}
+                                  if logs.get("bc_start") else None),
             },
             "timing_seconds": {"compile": result.compile_seconds, "run": result.run_seconds,
                                "checkpoints": result.checkpoint_seconds},

@@ -55,6 +55,9 @@ METHODS: dict[str, dict] = {
     # The default with a better-fitted critic: 3-step targets, 3 updates per lockstep step, α 5.
     "bc_td3bc_nstep": {"bc_regularisation": "td3bc", "n_step": 3, "updates_per_step": 3,
                        "td3bc_alpha": 5.0},
+    # Algorithm 1 on the from-scratch learner of docs/learning.md (the `stable` recipe).
+    "bc_td3_stable": {"recipe": "stable", "bc_regularisation": "none"},
+    "bc_td3bc_stable": {"recipe": "stable", "bc_regularisation": "td3bc"},
 }
 """The online phases compared: TrainConfig overrides per method."""
 
@@ -64,6 +67,8 @@ METHOD_DESCRIPTIONS: dict[str, str] = {
     "bc_td3bc": "{episodes} online episodes regularised by TD3+BC, this project's default",
     "bc_td3bc_nstep": "{episodes} online episodes regularised by TD3+BC with 3-step targets, 3 critic "
                       "updates per lockstep step and α = 5",
+    "bc_td3_stable": "{episodes} online episodes of plain TD3 (Algorithm 1) under the stable recipe",
+    "bc_td3bc_stable": "{episodes} online episodes regularised by TD3+BC under the stable recipe",
 }
 """One phrase per :data:`METHODS` entry for reports (``{episodes}``: the online episodes)."""
 
@@ -195,6 +200,8 @@ def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, 
             policies = [Policy(config, jax.tree.map(lambda x, i=i: x[i], actors)) for i in range(args.seeds)]
             results[expert_name][method] = {
                 c: [_mae(m) for m in suite.evaluate_policies(policies, cond)[0]] for c, cond in conds.items()}
+            if result.logs.get("bc_start"):  # this method's own clone (its window and recipe)
+                results[expert_name][method]["bc_start"] = result.logs["bc_start"]["position_mae"]
             results[expert_name][method]["seconds"] = time.time() - t0
             log(f"   {method}: {results[expert_name][method]}")
     results["limit_clean"] = _mae(suite.solve_limit(EnvConfig())[0])
@@ -216,25 +223,37 @@ def _json_data(results: dict) -> dict:
 
 def markdown(results: dict, args: Args) -> str:
     fmt = lambda v: f"{np.mean(v):.4f} ± {np.std(v):.4f}" if isinstance(v, list) else f"{v:.4f}"  # noqa: E731
-    lines = ["| expert | method | clean | σ = 0.5 | dt 0.05 | worst seed (clean) | seeds better than their BC start (clean) |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| expert | method | clean | σ = 0.5 | dt 0.05 | worst seed (clean) | seeds better than their BC start (clean) | gap to the limit closed (clean) |",
+             "|---|---|---|---|---|---|---|---|"]
+    limit = results["limit_clean"]
     for expert_name in args.experts:
         r = results[expert_name]
         lines.append(f"| {expert_name} | expert itself (gains for each condition's dt) | "
-                     + " | ".join(fmt(r["expert"][c]) for c in CONDITIONS) + " | | |")
+                     + " | ".join(fmt(r["expert"][c]) for c in CONDITIONS) + " | | | |")
         lines.append(f"| {expert_name} | expert as cloned (dt 0.1 gains) | "
-                     + " | ".join(fmt(r["expert_as_cloned"][c]) for c in CONDITIONS) + " | | |")
+                     + " | ".join(fmt(r["expert_as_cloned"][c]) for c in CONDITIONS) + " | | | |")
+        expert = float(np.mean(r["expert"]["clean"]))
         for method in args.methods:
             m = r[method]
-            # Same seeds, same dataset, same Phase 1: bc_only holds each seed's BC starting point.
-            better = (f"{sum(e < b for e, b in zip(m['clean'], r['bc_only']['clean']))}/{len(m['clean'])}"
-                      if method != "bc_only" and "bc_only" in r else "")
+            # Each seed's own BC start (recorded by the runner; older results: bc_only's, which had
+            # the same seeds, dataset and Phase 1).
+            start = m.get("bc_start") or (r["bc_only"]["clean"] if "bc_only" in r else None)
+            better = (f"{sum(e < b for e, b in zip(m['clean'], start))}/{len(m['clean'])}"
+                      if method != "bc_only" and start else "")
             lines.append(f"| {expert_name} | {method} | " + " | ".join(fmt(m[c]) for c in CONDITIONS)
-                         + f" | {max(m['clean']):.4f} | {better} |")
-    lines.append(f"| — | optimal-control limit | {results['limit_clean']:.4f} | | | | |")
+                         + f" | {max(m['clean']):.4f} | {better} | {gap_closed(expert, m['clean'], limit)} |")
+    lines.append(f"| — | optimal-control limit | {limit:.4f} | | | | | |")
     return "\n".join(lines)
 
 
+
+
+def gap_closed(expert: float, policy: list[float], limit: float) -> str:
+    """``(expert - policy) / (expert - limit)`` of the mean over seeds, in percent (negative: worse
+    than the expert); empty when the expert is at the limit."""
+    if not expert - limit > 1e-6:
+        return ""
+    return f"{100 * (expert - float(np.mean(policy))) / (expert - limit):.0f}%"
 
 
 def section(data: dict) -> str:
@@ -256,7 +275,9 @@ def section(data: dict) -> str:
         "(400 steps), beside the expert (with the gains for each condition's dt, and as cloned, with "
         "the dt 0.1 gains) and the optimal-control limit. Overall position MAE (m), mean ± standard "
         "deviation over seeds (ddof 0); the last columns give the worst seed and how many seeds ended "
-        "better than their own BC start (same seed, dataset and pre-training). Rendered from "
+        "better than their own BC start (same seed, dataset and pre-training), and the share of the "
+        "gap between the expert and the optimal-control limit that the mean closes, "
+        "(expert − policy) / (expert − limit). Rendered from "
         "`ablation/ablation.json`.",
         "",
         markdown(data, args),
