@@ -292,6 +292,33 @@ def test_cli_trains_with_a_pd_expert(full, tmp_path, capsys):
     assert "seed 1: position MAE" in captured.out and "compile" in captured.out
 
 
+def test_cli_clones_a_trained_policy_or_the_weak_pd(full, tmp_path, capsys):
+    """``--expert DIR/<algorithm>/seed_<i>`` collects the saved policy, ``--expert pd_weak`` the weak
+    PD: every label is the expert's own clean action on the recorded observation (the policy replayed
+    through its numpy interface, the weak PD written out here)."""
+    from experiments.train import main
+
+    result, _ = full
+    for spec, name in ((str(result.seed_dirs[0]), "expert_policy.npz"), ("pd_weak", "expert_pd_weak.npz")):
+        out = tmp_path / name
+        rc = main(["--out", str(out), "--seeds", "2", "--expert", spec, "--expert-episodes", "2",
+                   "--expert-noise", "1.0", "--no-progress", *cli_flags(CONFIG)])
+        captured = capsys.readouterr()
+        assert rc == 0, captured.err
+        dataset = experts.load(out / name)
+        obs, actions = np.asarray(dataset.observations), np.asarray(dataset.actions)
+        assert obs.shape == (2, EPISODE_STEPS, 15)
+        if name == "expert_policy.npz":
+            assert dataset.metadata["source"] == "policy td3_bc"
+            policy = load_policy(result.seed_dirs[0])
+            labels = np.stack([policy.act(policy.reset(o), o)[0] for o in obs.reshape(-1, 15)])  # window 1
+        else:
+            target, prev = obs[..., 12:15], np.concatenate([obs[:, :1, 12:15], obs[:, :-1, 12:15]], 1)
+            labels = np.concatenate([6 * (target - obs[..., 0:3]) + 4 * ((target - prev) / 0.1 - obs[..., 3:6]),
+                                     -4 * obs[..., 6:9] - 4 * obs[..., 9:12]], -1).clip(-5, 5)
+        np.testing.assert_allclose(actions.reshape(labels.shape), labels, rtol=1e-4, atol=1e-4)
+
+
 def test_cli_config_error_is_one_line(capsys):
     from experiments.train import main
 
