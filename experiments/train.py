@@ -12,6 +12,13 @@ episodes from rest, half from random starts, its actions executed with Gaussian 
 it as ``DIR/expert_pd.npz`` (reused by a later run with the same settings); ``--expert PATH`` loads a
 dataset saved by :func:`uavjax.experts.save`.
 
+``--grid FIELD=V1,V2,...`` (repeatable) trains every combination of the values × every seed in one
+compiled program (:mod:`uavjax.grid`; only the ``Hyperparams`` fields can be gridded: actor_lr,
+critic_lr, bc_lr, gamma, tau, exploration_noise, exploration_noise_min, target_noise,
+target_noise_clip, bc_weight, td3bc_alpha), each point's runs in ``DIR/<algorithm>/<run id>/seed_<i>/``,
+and writes ``grid_ranking.md``/``.json`` and ``grid_eval_mae.png`` beside them
+(:mod:`uavjax.grid_report`).
+
 An ``--out`` that holds a run of another config (or other seeds, or other expert data) is refused,
 naming the differing fields, unless ``--overwrite`` is given; ``--no-resume`` starts this same run over.
 
@@ -78,6 +85,11 @@ class Options:
     checkpoint_seconds: float = 30.0
     """without --checkpoint-every: write a checkpoint when this many seconds of training have passed
     since the last one (a kill loses at most that much)"""
+    grid: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """a hyperparameter grid axis FIELD=V1,V2,... (repeat for more fields; their combinations × the
+    seeds run as one program); FIELD is one of the Hyperparams fields (actor_lr, critic_lr, bc_lr,
+    gamma, tau, exploration_noise, exploration_noise_min, target_noise, target_noise_clip, bc_weight,
+    td3bc_alpha)"""
     devices: Optional[int] = None
     """XLA CPU devices the seeds are split over (default: one per core; each gets an equal share of
     the seeds, so at most the largest divisor of --seeds is used)"""
@@ -107,11 +119,16 @@ def make_pd_expert(config: TrainConfig, out: Path, episodes: int, noise: float, 
 
 
 def prepare(options: Options):
-    """``(config, seeds, expert)`` of the flags, checked before anything is compiled: the config,
-    the counts, ``--out`` (writable, not holding another run) and the expert data (collected here)."""
+    """``(config, seeds, expert, grid)`` of the flags, checked before anything is compiled: the
+    config, the grid (every point's config), the counts, ``--out`` (writable, not holding another
+    run) and the expert data (collected here)."""
+    from uavjax.grid import Grid
     from uavjax.runner import check_output_dir, check_run_dir
 
     config = build_config(options)
+    grid = Grid.parse(options.grid) if options.grid else None
+    if grid is not None:
+        grid.configs(config)  # a bad point fails here, naming its field
     for name in ("seeds", "expert_episodes", "keep_checkpoints", "checkpoint_every"):
         if name == "checkpoint_every" and options.checkpoint_every is None:
             continue
@@ -129,7 +146,7 @@ def prepare(options: Options):
     check_output_dir(options.out)
     seeds = list(range(options.first_seed, options.first_seed + options.seeds))
     if not options.overwrite:  # before the expert data are collected into --out
-        check_run_dir(options.out, config, seeds)
+        check_run_dir(options.out, config, seeds, grid=grid)
     expert = None
     if config.uses_bc:
         spec = options.expert or "pd"
@@ -146,24 +163,35 @@ def prepare(options: Options):
             expert = experts.load(spec)
     elif options.expert is not None:
         print(f"note: --expert is ignored: {config.algorithm} does not clone an expert", file=sys.stderr)
-    return config, seeds, expert
+    return config, seeds, expert, grid
 
 
 def train(options: Options) -> int:
+    from uavjax.grid_report import run_grid
     from uavjax.runner import run_training
 
     try:
-        config, seeds, expert = prepare(options)
+        config, seeds, expert, grid = prepare(options)
     except OSError as e:  # an unusable --out (or a full disk) before anything ran: a bad argument
         raise UsageError(str(e)) from e
-    result = run_training(config, seeds, options.out, expert=expert, resume=options.resume,
-                          progress=options.progress, keep_checkpoints=options.keep_checkpoints,
-                          checkpoint_every=options.checkpoint_every,
-                          checkpoint_interval=(options.checkpoint_seconds if options.checkpoint_every is None
-                                               else None), overwrite=options.overwrite)
-    for seed, m in zip(result.seeds, result.metrics):
+    kwargs = dict(expert=expert, resume=options.resume, progress=options.progress,
+                  keep_checkpoints=options.keep_checkpoints, checkpoint_every=options.checkpoint_every,
+                  checkpoint_interval=(options.checkpoint_seconds if options.checkpoint_every is None
+                                       else None), overwrite=options.overwrite)
+    if grid is None:
+        result = run_training(config, seeds, options.out, **kwargs)
+    else:
+        ranked = run_grid(config, grid, seeds, options.out, **kwargs)
+        result = ranked.training
+    for (run_id, _, seed), m, seed_dir in zip(result.runs(), result.metrics, result.seed_dirs):
         mae = m["evaluation"]["position"]["mae"]["overall"]
-        print(f"seed {seed}: position MAE {mae:.4f} (overall, training task)  {result.run_dir / f'seed_{seed}'}")
+        who = f"seed {seed}" if run_id is None else f"{run_id} seed {seed}"
+        print(f"{who}: position MAE {mae:.4f} (overall, training task)  {seed_dir}")
+    if grid is not None and ranked.ranking:
+        best = ranked.ranking[0]
+        print(f"best of {len(grid)} grid points: {best['run_id']} (mean position MAE "
+              f"{best['position_mae_mean']:.4f}, worst seed {best['position_mae_worst']:.4f}); "
+              f"ranking in {ranked.files[0]}")
     print(f"compile {result.compile_seconds:.1f} s, run {result.run_seconds:.1f} s, "
           f"checkpoints {result.checkpoint_seconds:.1f} s")
     return 0

@@ -27,7 +27,8 @@ Guarantees, and what each rests on:
 * Exact structure: the target pytree's key paths, shapes and dtypes must equal the recorded ones; the
   restored leaves are put back with the target's treedef, so the result has the exact structure
   (including static fields) of the target.
-* Same run only: a checkpoint of another config (or other seeds, or another expert dataset) is
+* Same run only: a checkpoint of another config (or other seeds, another expert dataset, another
+  hyperparameter grid, recorded in ``extra["grid"]``) is
   rejected by :class:`ConfigMismatchError`, which names the differing fields. A field the checkpoint
   does not know (added to the config code later) counts as the same when it holds its default value.
   (Changes to the training *code* are not detected: resuming across them is the user's call.)
@@ -324,12 +325,14 @@ class Checkpointer:
         return meta
 
     def restore(self, target: Any, *, config: TrainConfig, seeds: Sequence[int] | None = None,
-                step: int | None = None, expert_sha256: str | None = None) -> Checkpoint:
+                step: int | None = None, expert_sha256: str | None = None,
+                grid: list | None = None) -> Checkpoint:
         """Restore ``step`` (default: the latest) into the structure of ``target``.
 
         ``target`` is a pytree like the saved state (arrays or ``jax.ShapeDtypeStruct``s): its key
         paths, shapes and dtypes must match the recorded ones. ``config`` (and ``seeds``,
-        ``expert_sha256`` when given) must equal the checkpoint's, else :class:`ConfigMismatchError`.
+        ``expert_sha256`` when given) must equal the checkpoint's, and ``grid`` (``Grid.to_json()``,
+        ``None`` for a run without one) the grid it records, else :class:`ConfigMismatchError`.
         Any damage is a :class:`CheckpointError`. The returned state's leaves are numpy arrays.
         """
         ocp = self._ocp
@@ -339,7 +342,7 @@ class Checkpointer:
                 raise CheckpointError(f"no complete checkpoint in {self.directory}")
         path = self.step_path(step)
         meta = self.read_meta(step)
-        _check_same_run(meta, path, config, seeds, expert_sha256, warn=True)
+        _check_same_run(meta, path, config, seeds, expert_sha256, warn=True, grid=grid)
 
         # The same structure?
         paths, target_leaves, treedef = _leaf_table(target)
@@ -373,11 +376,11 @@ class Checkpointer:
                           extra=meta.get("extra", {}), path=path)
 
     def check_same_run(self, step: int, *, config: TrainConfig, seeds: Sequence[int] | None = None,
-                       expert_sha256: str | None = None) -> None:
+                       expert_sha256: str | None = None, grid: list | None = None) -> None:
         """Raise :class:`ConfigMismatchError` (naming the differing fields) if ``step`` belongs to
         another run, :class:`CheckpointError` if its metadata cannot be read; reads no arrays."""
         _check_same_run(self.read_meta(step), self.step_path(step), config, seeds, expert_sha256,
-                        warn=False)
+                        warn=False, grid=grid)
 
     def delete_all(self) -> None:
         """Remove every checkpoint of this directory (complete or not)."""
@@ -397,7 +400,7 @@ def _remove_unfinished(directory: Path, step: int | None = None) -> None:
 
 
 def _check_same_run(meta: dict, path: Path, config: TrainConfig, seeds, expert_sha256, *,
-                    warn: bool) -> None:
+                    warn: bool, grid: list | None = None) -> None:
     saved_config = meta.get("config", {})
     differ, added = config_mismatches(saved_config, config)
     if added and warn:
@@ -410,6 +413,10 @@ def _check_same_run(meta: dict, path: Path, config: TrainConfig, seeds, expert_s
     if seeds is not None and [int(s) for s in seeds] != meta.get("seeds"):
         raise ConfigMismatchError(f"checkpoint {path} holds seeds {meta.get('seeds')}, not "
                                   f"{[int(s) for s in seeds]}", ["seeds"])
+    saved_grid = (meta.get("extra") or {}).get("grid")
+    if json.loads(json.dumps(to_jsonable(grid))) != saved_grid:  # a hyperparameter grid (uavjax.grid)
+        raise ConfigMismatchError(f"checkpoint {path} was made with another grid (checkpoint "
+                                  f"{saved_grid}, now {grid})", ["grid"])
     if expert_sha256 is not None and meta.get("expert_sha256") not in (None, expert_sha256):
         raise ConfigMismatchError(f"checkpoint {path} was trained on another expert dataset "
                                   f"(SHA-256 {meta.get('expert_sha256')}, now {expert_sha256})",

@@ -73,11 +73,12 @@ def has_nonfinite(round_logs, eval_log) -> bool:
 
 
 def check_finite(host_state, round_logs, eval_log, *, config, seeds, chunk, last_good_step,
-                  checkpoint_dir) -> None:
+                  checkpoint_dir, labels=None) -> None:
     """Raise :class:`NonFiniteError` for the first seed with a non-finite value in this chunk
     (``round_logs``/``eval_log`` are ``None`` after pre-training; ``host_state`` is ``None`` where
     only the logs are checked: the runner scans the state where the logs flag a fault, see
-    :func:`has_nonfinite`, and before every checkpoint)."""
+    :func:`has_nonfinite`, and before every checkpoint). ``seeds`` has one entry per run of the run
+    axis; ``labels`` (default ``seed <s>``) names each run in the message (a grid point's id)."""
     for i, seed in enumerate(seeds):
         quantities = [] if host_state is None else _nonfinite_groups(host_state, i)
         first_round = None
@@ -107,8 +108,9 @@ def check_finite(host_state, round_logs, eval_log, *, config, seeds, chunk, last
             lo, hi = rnd * config.num_envs, (rnd + 1) * config.num_envs - 1
             where = (f"in round {rnd} (episodes {lo}-{hi}; chunk {chunk}, rounds {r0}-"
                      f"{r0 + config.rounds_per_chunk - 1})")
+        who = labels[i] if labels else f"seed {seed}"
         raise NonFiniteError(
-            f"non-finite values {where} of seed {seed}: {', '.join(dict.fromkeys(quantities))}; "
+            f"non-finite values {where} of {who}: {', '.join(dict.fromkeys(quantities))}; "
             f"training stopped, {kept}",
             seed=seed, round=None if round_logs is None else rnd,
             quantities=list(dict.fromkeys(quantities)), last_good_step=last_good_step)

@@ -17,6 +17,7 @@ from typing import Sequence
 from uavjax.checkpoint import (Checkpointer, CheckpointError, ConfigMismatchError, config_mismatches,
                                describe_differences)
 from uavjax.config import TrainConfig
+from uavjax.grid import Grid, as_grid
 from uavjax.validation import is_integer
 
 
@@ -45,33 +46,45 @@ def check_output_dir(path: str | Path) -> Path:
     return path
 
 
-def _foreign_outputs(run_dir: Path, config: TrainConfig) -> ConfigMismatchError | None:
-    """The error for the first saved policy under ``run_dir`` trained with another config, if any."""
-    for meta_path in sorted(run_dir.glob("seed_*/policy/policy.json")):
+def _output_dirs(run_dir: Path) -> list[Path]:
+    """The ``seed_*`` output directories under ``run_dir``: its own, and those of grid points
+    (``<run id>/seed_*``)."""
+    return sorted(run_dir.glob("seed_*")) + sorted(run_dir.glob("*/seed_*"))
+
+
+def _foreign_outputs(run_dir: Path, config: TrainConfig, grid: list | None = None) -> ConfigMismatchError | None:
+    """The error for the first saved policy under ``run_dir`` trained with another config (a grid
+    point's: that point's config) or of another grid (or none), if any."""
+    points = {None: config} if grid is None else dict(zip(Grid(grid).run_ids, Grid(grid).configs(config)))
+    for meta_path in [d / "policy" / "policy.json" for d in _output_dirs(run_dir)]:
+        run_id = None if meta_path.parents[2] == run_dir else meta_path.parents[2].name
+        if run_id not in points:
+            return ConfigMismatchError(f"{meta_path} is not a run of this grid ({grid})", ["grid"])
         try:
             saved = json.loads(meta_path.read_text())["train_config"]
         except (OSError, ValueError, KeyError, TypeError):
             continue  # unreadable or partial: rewritten at the end, never loaded
-        differ, _ = config_mismatches(saved, config)
+        expected = points[run_id]
+        differ, _ = config_mismatches(saved, expected)
         if differ:
             return ConfigMismatchError(
                 f"{meta_path} was trained with a different config; differing fields: "
-                f"{describe_differences(saved, config.to_dict(), differ, 'saved')}", differ)
+                f"{describe_differences(saved, expected.to_dict(), differ, 'saved')}", differ)
     return None
 
 
 def _find_mismatch(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, seeds,
-                   expert_sha) -> ConfigMismatchError | None:
+                   expert_sha, grid: list | None = None) -> ConfigMismatchError | None:
     """Why ``run_dir`` holds another run (its latest readable checkpoint or a saved policy), if it does."""
     for step in reversed(ckpt.steps):
         try:
-            ckpt.check_same_run(step, config=config, seeds=seeds, expert_sha256=expert_sha)
+            ckpt.check_same_run(step, config=config, seeds=seeds, expert_sha256=expert_sha, grid=grid)
             break
         except ConfigMismatchError as e:
             return e
         except CheckpointError:
             continue  # damaged: the restore skips it too; look at the one before
-    return _foreign_outputs(run_dir, config)
+    return _foreign_outputs(run_dir, config, grid)
 
 
 def _refusal(run_dir: Path, mismatch: ConfigMismatchError) -> ConfigMismatchError:
@@ -81,17 +94,19 @@ def _refusal(run_dir: Path, mismatch: ConfigMismatchError) -> ConfigMismatchErro
 
 
 def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequence[int],
-                  name: str | None = None) -> None:
+                  name: str | None = None, grid=None) -> None:
     """Raise :class:`~uavjax.checkpoint.ConfigMismatchError` if ``out_dir/<name>/`` (default name:
     the algorithm) holds a run of another config or other seeds (what :func:`run_training` refuses
     without ``overwrite``); for a command line to call before it collects expert data or compiles.
-    Creates nothing."""
+    ``grid``: the run's hyperparameter grid (:func:`uavjax.grid.as_grid` forms). Creates nothing."""
+    grid = as_grid(grid)
+    grid = None if grid is None else grid.to_json()
     run_dir = Path(out_dir) / (name or config.algorithm)
     if (run_dir / "checkpoints").is_dir():
         with Checkpointer(run_dir / "checkpoints") as ckpt:
-            mismatch = _find_mismatch(ckpt, run_dir, config, normalise_seeds(seeds), None)
-    elif any(run_dir.glob("seed_*")):  # outputs without checkpoints: no Checkpointer (it would create one)
-        mismatch = _foreign_outputs(run_dir, config)
+            mismatch = _find_mismatch(ckpt, run_dir, config, normalise_seeds(seeds), None, grid)
+    elif _output_dirs(run_dir):  # outputs without checkpoints: no Checkpointer (it would create one)
+        mismatch = _foreign_outputs(run_dir, config, grid)
     else:
         return
     if mismatch is not None:
@@ -99,10 +114,10 @@ def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequenc
 
 
 def prepare_run_dir(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, seeds, expert_sha, *,
-                     resume: bool, overwrite: bool, progress: bool) -> None:
+                     resume: bool, overwrite: bool, progress: bool, grid: list | None = None) -> None:
     """Refuse a run directory that holds another run (config, seeds or expert data) unless
     ``overwrite``, which clears it; ``resume=False`` clears a directory of this same run."""
-    mismatch = _find_mismatch(ckpt, run_dir, config, seeds, expert_sha)
+    mismatch = _find_mismatch(ckpt, run_dir, config, seeds, expert_sha, grid)
     if mismatch is not None:
         if not overwrite:
             raise _refusal(run_dir, mismatch)
@@ -110,7 +125,7 @@ def prepare_run_dir(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, seed
             print(f"overwriting the run in {run_dir} (it differs in {', '.join(mismatch.fields)})",
                   file=sys.stderr)
         ckpt.delete_all()
-        for seed_dir in run_dir.glob("seed_*"):
+        for seed_dir in _output_dirs(run_dir):
             shutil.rmtree(seed_dir)
     elif not resume and ckpt.steps:
         ckpt.delete_all()

@@ -49,6 +49,7 @@ from uavjax import evaluation, experts
 from uavjax.checkpoint import Checkpointer, CheckpointError, ConfigMismatchError, expert_digest, host_copy
 from uavjax.config import TrainConfig
 from uavjax.experts import ExpertDataset
+from uavjax.grid import Grid, as_grid
 from uavjax.io import atomic_text, to_jsonable
 from uavjax.nonfinite import NonFiniteError, check_finite, has_nonfinite
 from uavjax.policy import load_policy, save_policy
@@ -79,6 +80,16 @@ class TrainingResult:
     checkpoint_seconds: float
     seed_dirs: list[Path]
     metrics: list[dict]
+    grid: Grid | None = None
+    """The hyperparameter grid (:mod:`uavjax.grid`), if any: then ``logs``, ``state``, ``seed_dirs``
+    and ``metrics`` run over ``points × seeds`` (point-major), see :meth:`runs`."""
+
+    def runs(self) -> list[tuple[str | None, TrainConfig, int]]:
+        """``(run id, config, seed)`` of every run of the run axis (run id ``None`` without a grid)."""
+        if self.grid is None:
+            return [(None, self.config, s) for s in self.seeds]
+        return [(rid, c, s) for rid, c in zip(self.grid.run_ids, self.grid.configs(self.config))
+                for s in self.seeds]
 
 
 def seed_keys(seeds: Sequence[int]) -> jax.Array:
@@ -126,7 +137,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                  expert: ExpertDataset | str | Path | None = None, resume: bool = True,
                  progress: bool = True, *, keep_checkpoints: int = 3, checkpoint_every: int | None = 1,
                  checkpoint_interval: float | None = None, stop_after_chunks: int | None = None, overwrite: bool = False,
-                 name: str | None = None) -> TrainingResult:
+                 name: str | None = None, grid: Grid | None = None) -> TrainingResult:
     """Train ``config`` for every seed (see the module docstring for what is written where).
 
     Args:
@@ -153,6 +164,11 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
         losses, parameters), losses and evaluations are checked after every chunk.
       stop_after_chunks: return after this many chunks have been run in this call (checkpoint
         written, no final outputs): for time-boxed jobs; a later call resumes.
+      grid: a hyperparameter grid (:class:`uavjax.grid.Grid`, a ``{field: values}`` mapping or
+        ``FIELD=V1,V2`` strings): every point × every seed is one run of the same compiled program;
+        the outputs go to ``out_dir/<name>/<run id>/seed_<i>/``, each policy saved with its point's
+        config. A checkpoint records the grid: resuming with another is a ConfigMismatchError.
+        :func:`uavjax.grid_report.run_grid` adds the ranked table and the plot.
 
     Raises:
       ConfigMismatchError: the directory holds another run (and ``overwrite`` is off).
@@ -169,20 +185,25 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
         raise ValueError(f"checkpoint_interval = {checkpoint_interval!r} is invalid: allowed a number "
                          ">= 0 or None")
     seeds = normalise_seeds(seeds)
+    grid = as_grid(grid)
+    run_hp = None if grid is None else grid.run_hyperparams(config, len(seeds))  # validates the points
+    grid_json = None if grid is None else grid.to_json()
     expert = _prepare_expert(config, expert)
     expert_sha = expert_digest(expert) if config.uses_bc else None
     run_dir = check_output_dir(Path(out_dir) / (name or config.algorithm))
     ckpt_dir = run_dir / "checkpoints"
-    S = len(seeds)
+    S = len(seeds) * (1 if grid is None else len(grid))  # the run axis: points × seeds
+    run_seeds = [s for _ in range(S // len(seeds)) for s in seeds]
+    labels = None if grid is None else [f"{rid} seed {s}" for rid in grid.run_ids for s in seeds]
 
     with Checkpointer(ckpt_dir, keep=keep_checkpoints) as ckpt:
         prepare_run_dir(ckpt, run_dir, config, seeds, expert_sha, resume=resume, overwrite=overwrite,
-                         progress=progress)
+                         progress=progress, grid=grid_json)
         programs = _program_entry(config, S, expert)
         # Find the checkpoint to resume from first: a config mismatch fails before any compile.
         restored = None
         if resume and ckpt.steps:
-            restored = _restore_latest(ckpt, programs.state_shape(), config, seeds, expert_sha, progress)
+            restored = _restore_latest(ckpt, programs.state_shape(), config, seeds, expert_sha, grid_json)
 
         # A finished run (resumed at its end) only rewrites its outputs: nothing to compile for it.
         needs_programs = restored is None or restored.step < config.num_chunks
@@ -196,16 +217,19 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
             del restored
         else:
             t = time.perf_counter()
-            state = programs.init(seed_keys(seeds), expert)
+            state = programs.init(seed_keys(run_seeds), expert)
+            if run_hp is not None:  # each run its point's values; the same program for all
+                state = state.replace(hp=programs.place(run_hp))
             state, bc_losses = programs.pretrain(state)
             host = jax.tree.map(host_copy, state)
             run_seconds += time.perf_counter() - t
             logs = empty_logs(S)
             logs["bc_loss"] = np.asarray(bc_losses).tolist()
-            check_finite(host, None, None, config=config, seeds=seeds, chunk=-1, last_good_step=None,
-                          checkpoint_dir=ckpt_dir)
+            check_finite(host, None, None, config=config, seeds=run_seeds, chunk=-1, last_good_step=None,
+                          checkpoint_dir=ckpt_dir, labels=labels)
             t = time.perf_counter()
-            ckpt.save(0, host, config=config, seeds=seeds, logs=logs, expert_sha256=expert_sha)
+            ckpt.save(0, host, config=config, seeds=seeds, logs=logs, expert_sha256=expert_sha,
+                      extra=None if grid is None else {"grid": grid_json})
             checkpoint_seconds += time.perf_counter() - t
             del host
             start_chunk = 0
@@ -236,14 +260,14 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                     t = time.perf_counter()
                     host = jax.tree.map(host_copy, state)
                     run_seconds += time.perf_counter() - t
-                check_finite(host, round_logs, eval_log, config=config, seeds=seeds, chunk=chunk,
-                              last_good_step=ckpt.latest_step, checkpoint_dir=ckpt_dir)
+                check_finite(host, round_logs, eval_log, config=config, seeds=run_seeds, chunk=chunk,
+                              last_good_step=ckpt.latest_step, checkpoint_dir=ckpt_dir, labels=labels)
                 append(logs, round_logs, eval_log)
                 chunk += 1
                 if host is not None:
                     t = time.perf_counter()
                     ckpt.save(chunk, host, config=config, seeds=seeds, logs=logs,
-                              expert_sha256=expert_sha)
+                              expert_sha256=expert_sha, extra=None if grid is None else {"grid": grid_json})
                     checkpoint_seconds += time.perf_counter() - t
                     last_save = time.perf_counter()
                     del host
@@ -258,7 +282,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
     result = TrainingResult(config=config, seeds=seeds, run_dir=run_dir, state=state, logs=logs,
                             chunks_done=chunk, complete=complete, resumed_from=resumed_from,
                             compile_seconds=compile_seconds, run_seconds=run_seconds,
-                            checkpoint_seconds=checkpoint_seconds, seed_dirs=[], metrics=[])
+                            checkpoint_seconds=checkpoint_seconds, seed_dirs=[], metrics=[], grid=grid)
     if complete:
         try:
             _write_outputs(result, programs, expert_sha)
@@ -268,7 +292,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                 f"training is kept in checkpoint step {chunk} in {ckpt_dir}: rerun the same command "
                 "to write them") from e
     if progress:
-        print(f"{run_dir.name}: {S} seed(s), compile {compile_seconds:.1f} s"
+        print(f"{run_dir.name}: {S} {'run' if grid else 'seed'}(s), compile {compile_seconds:.1f} s"
               f"{' (cached)' if cached else ''}, run {run_seconds:.1f} s, checkpoints "
               f"{checkpoint_seconds:.1f} s" + (f"; results in {run_dir}" if complete else
                                                f"; stopped after chunk {chunk}/{config.num_chunks}"),
@@ -276,11 +300,12 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
     return result
 
 
-def _restore_latest(ckpt: Checkpointer, target, config, seeds, expert_sha, progress):
+def _restore_latest(ckpt: Checkpointer, target, config, seeds, expert_sha, grid):
     """The latest intact checkpoint; damaged ones are skipped with a warning, a mismatch raises."""
     for step in reversed(ckpt.steps):
         try:
-            return ckpt.restore(target, config=config, seeds=seeds, step=step, expert_sha256=expert_sha)
+            return ckpt.restore(target, config=config, seeds=seeds, step=step, expert_sha256=expert_sha,
+                                grid=grid)
         except ConfigMismatchError:
             raise
         except CheckpointError as e:
@@ -308,14 +333,18 @@ def _set_postfix(bar, config: TrainConfig, logs: dict, chunks: int) -> None:
 
 
 def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str | None) -> None:
-    config, logs = result.config, result.logs
+    logs = result.logs
     actor = jax.tree.map(host_copy, result.state.agent.actor)
-    for i, seed in enumerate(result.seeds):
-        seed_dir = result.run_dir / f"seed_{seed}"
+    points = [None] * len(result.seeds) if result.grid is None else [
+        p for p in result.grid.points for _ in result.seeds]
+    for i, ((run_id, config, seed), point) in enumerate(zip(result.runs(), points)):
+        seed_dir = result.run_dir / (run_id or "") / f"seed_{seed}"
         seed_dir.mkdir(parents=True, exist_ok=True)
         params = jax.tree.map(lambda x: x[i], actor)
+        grid_meta = {} if point is None else {"grid": point, "run_id": run_id}
         save_policy(seed_dir / "policy", config, params,
-                    metadata={"seed": seed, "episodes": config.episodes, "expert_sha256": expert_sha})
+                    metadata={"seed": seed, "episodes": config.episodes, "expert_sha256": expert_sha,
+                              **grid_meta})
         write_round_csv(seed_dir / "train_log.csv", config, logs, i)
         if logs["bc_loss"] and logs["bc_loss"][i]:
             write_bc_loss_csv(seed_dir / "bc_loss.csv", logs["bc_loss"][i])
@@ -324,6 +353,7 @@ def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str 
         metrics = {
             "algorithm": config.algorithm,
             "seed": seed,
+            **grid_meta,
             "episodes": config.episodes,
             "evaluation": {
                 "task": "training task, from rest, no action noise, deterministic policy (SPEC §4)",
