@@ -89,8 +89,8 @@ def plot_eval_curves(result: TrainingResult, path: Path) -> Path:
         ax.plot(episodes, maes[p * S:(p + 1) * S].mean(axis=0), marker="o", ms=3, label=run_id)
     ax.set_xlabel("training episodes (per run)")
     ax.set_ylabel("evaluation position MAE (m), mean over seeds")
-    if np.all(maes > 0) and np.isfinite(maes).all():
-        ax.set_yscale("log")
+    if np.isfinite(maes).all() and maes.min() > 0 and maes.max() > 10 * maes.min():
+        ax.set_yscale("log")  # only where the curves span a decade: else plain ticks read better
     ax.set_title(f"{config.algorithm}: grid of {len(grid)} points × {S} seeds")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
