@@ -137,7 +137,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                  expert: ExpertDataset | str | Path | None = None, resume: bool = True,
                  progress: bool = True, *, keep_checkpoints: int = 3, checkpoint_every: int | None = 1,
                  checkpoint_interval: float | None = None, stop_after_chunks: int | None = None, overwrite: bool = False,
-                 name: str | None = None, grid: Grid | None = None) -> TrainingResult:
+                 name: str | None = None, grid: Grid | dict | Sequence[str] | None = None) -> TrainingResult:
     """Train ``config`` for every seed (see the module docstring for what is written where).
 
     Args:
@@ -235,7 +235,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
             start_chunk = 0
             resumed_from = None
 
-        bar = _progress_bar(config, S, start_chunk, progress, run_dir.name)
+        bar = _progress_bar(config, S, start_chunk, progress, run_dir.name, "seeds" if grid is None else "runs")
         if start_chunk:
             _set_postfix(bar, config, logs, start_chunk)
         chunk = start_chunk
@@ -292,7 +292,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                 f"training is kept in checkpoint step {chunk} in {ckpt_dir}: rerun the same command "
                 "to write them") from e
     if progress:
-        print(f"{run_dir.name}: {S} {'run' if grid else 'seed'}(s), compile {compile_seconds:.1f} s"
+        print(f"{run_dir.name}: {S} {'seed' if grid is None else 'run'}(s), compile {compile_seconds:.1f} s"
               f"{' (cached)' if cached else ''}, run {run_seconds:.1f} s, checkpoints "
               f"{checkpoint_seconds:.1f} s" + (f"; results in {run_dir}" if complete else
                                                f"; stopped after chunk {chunk}/{config.num_chunks}"),
@@ -313,13 +313,14 @@ def _restore_latest(ckpt: Checkpointer, target, config, seeds, expert_sha, grid)
     return None
 
 
-def _progress_bar(config: TrainConfig, num_seeds: int, start_chunk: int, progress: bool, label: str):
+def _progress_bar(config: TrainConfig, num_seeds: int, start_chunk: int, progress: bool, label: str,
+                  unit: str = "seeds"):
     if not progress:
         return None
     from tqdm.auto import tqdm
 
     return tqdm(total=config.episodes, initial=start_chunk * config.rounds_per_chunk * config.num_envs,
-                unit="ep", desc=f"{label} x{num_seeds} seeds", dynamic_ncols=True,
+                unit="ep", desc=f"{label} x{num_seeds} {unit}", dynamic_ncols=True,
                 file=sys.stderr)
 
 
