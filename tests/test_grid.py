@@ -93,6 +93,14 @@ def test_resume_needs_the_same_grid(grid_run):
     assert again.resumed_from == CONFIG.num_chunks and again.compile_seconds == 0.0
     assert [m["training"]["final_eval"] for m in again.metrics] == \
         [m["training"]["final_eval"] for m in grid_run[0].training.metrics]
+    # overwriting with another grid (the same program: 2 runs) leaves no trace of the old points
+    other = run_grid(CONFIG, {"actor_lr": (1e-4, 2e-4)}, GRID_SEEDS, out, expert=EXPERT, progress=False,
+                     overwrite=True)
+    run_dir = other.training.run_dir
+    assert sorted(p.name for p in run_dir.iterdir() if p.is_dir()) == \
+        ["actor_lr=0.0001", "actor_lr=0.0002", "checkpoints"]
+    assert {r["run_id"] for r in json.loads((run_dir / RANKING_JSON).read_text())["rows"]} == \
+        {"actor_lr=0.0001", "actor_lr=0.0002"}
 
 
 def test_refusals():

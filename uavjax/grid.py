@@ -32,6 +32,9 @@ from uavjax.config import Hyperparams, TrainConfig
 from uavjax.errors import ConfigError
 
 GRIDDABLE: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Hyperparams))
+# What :mod:`uavjax.grid_report` writes beside the points' directories (an overwrite removes them).
+RANKING_MD, RANKING_JSON, PLOT = "grid_ranking.md", "grid_ranking.json", "grid_eval_mae.png"
+REPORT_FILES: tuple[str, ...] = (RANKING_MD, RANKING_JSON, PLOT)
 
 
 def _refuse_field(name: str) -> None:
@@ -170,4 +173,4 @@ def as_grid(grid: "Grid | Mapping[str, Sequence[float]] | Sequence[str] | None")
     return Grid.parse(grid)
 
 
-__all__ = ["GRIDDABLE", "Grid", "as_grid"]
+__all__ = ["GRIDDABLE", "Grid", "PLOT", "RANKING_JSON", "RANKING_MD", "REPORT_FILES", "as_grid"]

@@ -21,13 +21,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from uavjax.config import TrainConfig
-from uavjax.grid import Grid, as_grid
+from uavjax.grid import PLOT, RANKING_JSON, RANKING_MD, Grid, as_grid
 from uavjax.io import atomic_text, atomic_write, to_jsonable
 from uavjax.runner import TrainingResult, run_training
 
-RANKING_MD = "grid_ranking.md"
-RANKING_JSON = "grid_ranking.json"
-PLOT = "grid_eval_mae.png"
 
 
 @dataclasses.dataclass

@@ -17,7 +17,7 @@ from typing import Sequence
 from uavjax.checkpoint import (Checkpointer, CheckpointError, ConfigMismatchError, config_mismatches,
                                describe_differences)
 from uavjax.config import TrainConfig
-from uavjax.grid import Grid, as_grid
+from uavjax.grid import REPORT_FILES, Grid, as_grid
 from uavjax.validation import is_integer
 
 
@@ -127,6 +127,10 @@ def prepare_run_dir(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, seed
         ckpt.delete_all()
         for seed_dir in _output_dirs(run_dir):
             shutil.rmtree(seed_dir)
+            if seed_dir.parent != run_dir and not any(seed_dir.parent.iterdir()):
+                seed_dir.parent.rmdir()  # a grid point's directory, now empty
+        for name in REPORT_FILES:  # a grid's ranking and plot: rewritten when the new run ends
+            (run_dir / name).unlink(missing_ok=True)
     elif not resume and ckpt.steps:
         ckpt.delete_all()
 
