@@ -198,7 +198,8 @@ def variant(algorithm, **kw):
 ACTOR_LOSS_VARIANTS = [  # algorithm, bc_regularisation, critic_input
     ("td3", "none", "own"), ("td3_bc", "paper", "own"), ("td3_bc", "td3bc", "own"),
     ("td3_lstm", "none", "actor_features"), ("td3_lstm_bc", "paper", "actor_features"),
-    ("td3_lstm_bc", "td3bc", "own"),
+    ("td3_lstm_bc", "td3bc", "own"), ("td3_bc", "qfilter", "own"),
+    ("td3_lstm_bc", "qfilter", "actor_features"),
 ]
 
 
@@ -208,7 +209,8 @@ def test_actor_loss_matches_numpy(algorithm, regularisation, critic_input):
                                    critic_input=critic_input, bc_weight=0.3, td3bc_alpha=2.0)
     k = config.window
     batch = random_batch(jax.random.PRNGKey(21), b=6, k=k)
-    demos = random_demos(jax.random.PRNGKey(22), b=7, k=k) if regularisation != "none" else None
+    demos = (random_demos(jax.random.PRNGKey(22), b=16 if regularisation == "qfilter" else 7, k=k)
+             if regularisation != "none" else None)
     loss = jax.jit(agent.actor_loss)(state.actor, state.critic, batch, demos, config.hyperparams())
 
     actor, nb = as_np(state.actor), as_np(batch)
@@ -218,7 +220,15 @@ def test_actor_loss_matches_numpy(algorithm, regularisation, critic_input):
         expected = -q1.mean()
     else:
         nd = as_np(demos)
-        bc = np.mean(np.sum((np_policy(actor, nd.obs_window) - nd.action) ** 2, -1))
+        pi_d = np_policy(actor, nd.obs_window)
+        errors = np.sum((pi_d - nd.action) ** 2, -1)
+        if regularisation == "qfilter":  # BC only where Q_1 prefers the expert's action
+            demo_inputs = np_critic_inputs(agent, actor, nd.obs_window)
+            keep = (np_critic_on(state.critic, 0, demo_inputs, nd.action)
+                    > np_critic_on(state.critic, 0, demo_inputs, pi_d))
+            assert 0 < keep.sum() < keep.size  # a mixed filter, else the test could not tell
+            errors = errors * keep
+        bc = np.mean(errors)
         expected = (0.3 * bc - 0.7 * q1.mean() if regularisation == "paper"
                     else bc - 2.0 * q1.mean() / (np.abs(q1).mean() + 1e-6))
     np.testing.assert_allclose(float(loss), expected, rtol=1e-5, atol=1e-6)
@@ -242,12 +252,13 @@ def linear_critics(state, weights):
     return critic
 
 
-@pytest.mark.parametrize("regularisation", ["none", "paper", "td3bc"])
+@pytest.mark.parametrize("regularisation", ["none", "paper", "td3bc", "qfilter"])
 def test_actor_gradient_on_a_linear_critic(regularisation):
     """∇θ of each actor loss by the chain rule through the actor's Jacobian, on a critic with
     ``∂Q_1/∂a = w/5``: ``none`` -(1/B)Σ J_jᵀw/5; ``paper`` λ∇L_BC - (1-λ)(1/B)Σ J_jᵀw/5; ``td3bc``
     ∇L_BC - α/mean|Q_1| · (1/B)Σ J_jᵀw/5 with mean|Q_1| held (as Q_1 > 0 here, an unheld normaliser
-    would cancel the Q term altogether), where ∇L_BC = (2/B')Σ J'_jᵀ(π(s'_j) - a*_j)."""
+    would cancel the Q term altogether), where ∇L_BC = (2/B')Σ J'_jᵀ(π(s'_j) - a*_j); ``qfilter``
+    as ``td3bc`` with the BC sum only over the demonstrations where w·a*_j > w·π(s'_j)."""
     algorithm = "td3" if regularisation == "none" else "td3_bc"
     config, agent, state = variant(algorithm, bc_regularisation=regularisation, critic_hidden=(4,),
                                    bc_weight=0.3, td3bc_alpha=2.0)
@@ -269,6 +280,10 @@ def test_actor_gradient_on_a_linear_critic(regularisation):
     else:
         pi_d = np.asarray(act(state.actor, demos.obs_window), np.float64)
         err = pi_d - np.asarray(demos.action, np.float64)
+        if regularisation == "qfilter":
+            keep = np.asarray(demos.action, np.float64) @ w > pi_d @ w
+            assert 0 < keep.sum() < keep.size
+            err = err * keep[:, None]
         jac_d = jacobian(state.actor, demos.obs_window)
         d_bc = jax.tree.map(lambda j: 2.0 * np.einsum("bi...,bi->...", np.asarray(j, np.float64), err)
                             / err.shape[0], jac_d)

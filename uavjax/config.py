@@ -19,7 +19,7 @@ from uavjax.validation import check_known_fields, fail, is_finite_number, is_int
 
 ALGORITHMS: tuple[str, ...] = ("ddpg", "td3", "td3_lstm", "td3_bc", "td3_lstm_bc")
 CRITIC_INPUTS: tuple[str, ...] = ("own", "actor_features")
-BC_REGULARISATIONS: tuple[str, ...] = ("none", "paper", "td3bc")
+BC_REGULARISATIONS: tuple[str, ...] = ("none", "paper", "td3bc", "qfilter")
 TARGET_UPDATES: tuple[str, ...] = ("with_actor", "every_update")
 
 # The two recipes. A field left at ``None`` takes its value from the config's recipe; ``paper`` is the
@@ -114,7 +114,9 @@ class TrainConfig:
         ``actor_features`` (the paper's: the actor's LSTM state ``h_t``, held fixed in the critic loss).
       bc_steps: Phase-1 behaviour-cloning updates (BC agents), batch ``bc_batch_size``.
       bc_regularisation: online actor loss: ``none`` (``-Q``, Algorithm 1), ``paper``
-        (``λ_bc·L_BC - (1-λ_bc)·Q``) or ``td3bc`` (``L_BC - α·Q/mean|Q|``); ``None``: ``td3bc`` for
+        (``λ_bc·L_BC - (1-λ_bc)·Q``), ``td3bc`` (``L_BC - α·Q/mean|Q|``) or ``qfilter`` (``td3bc``
+        with the BC term only on demonstrations whose expert action the critic rates higher than the
+        actor's, Nair et al. 2018); ``None``: ``td3bc`` for
         the BC agents (measured: with ``none`` the online phase wrecks the cloned policy within a
         few thousand actor updates, README "Learning results"), ``none`` for the others.
       n_step: steps of the TD target, ``y = Σ_{i<n} γ^i r_{t+i} + γ^n · min Q'(s_{t+n}, a')``

@@ -113,7 +113,7 @@ class Agent:
     num_critics: int
     policy_delay: int
     critic_input: str          # "own" | "actor_features" (LSTM actors only)
-    bc_regularisation: str     # "none" | "paper" | "td3bc"
+    bc_regularisation: str     # "none" | "paper" | "td3bc" | "qfilter"
     bootstrap_truncation: bool
     window: int
     target_update: str = "with_actor"   # "with_actor" | "every_update"
@@ -193,7 +193,11 @@ class Agent:
     def actor_loss(self, actor_params, critic_params, batch: Transitions,
                    demos: Demonstrations | None, hp: Hyperparams):
         """``-mean Q_1`` (Algorithm 1); ``paper``: ``λ_bc·L_BC - (1-λ_bc)·mean Q_1``; ``td3bc``:
-        ``L_BC - α·mean Q_1 / mean|Q_1|`` (Fujimoto & Gu 2021, the normaliser held fixed)."""
+        ``L_BC - α·mean Q_1 / mean|Q_1|`` (Fujimoto & Gu 2021, the normaliser held fixed);
+        ``qfilter``: the ``td3bc`` form whose BC term keeps only the demonstrations where the critic
+        rates the expert's action above the actor's, ``mean_j 1[Q_1(s_j, a*_j) > Q_1(s_j, π(s_j))]
+        ||π(s_j) - a*_j||²`` (the Q-filter of Nair et al. 2018, the indicator held fixed), so the
+        actor leaves the expert where the critic says it does better and is pulled back elsewhere."""
         action = self.act(actor_params, batch.obs_window)
         if self.critic_input == "actor_features":
             inputs = self.actor.apply(actor_params, batch.obs_window, method="encode")
@@ -202,7 +206,11 @@ class Agent:
         q = jax.vmap(self.critic.apply, in_axes=(0, None, None))(critic_params, inputs, action)[0]
         if self.bc_regularisation == "none":
             return -jnp.mean(q)
-        bc = bc_loss(self, actor_params, demos)
+        if self.bc_regularisation == "qfilter":
+            bc = jnp.mean(q_filter(self, actor_params, critic_params, demos)
+                          * bc_errors(self, actor_params, demos))
+        else:
+            bc = bc_loss(self, actor_params, demos)
         if self.bc_regularisation == "paper":
             return hp.bc_weight * bc - (1.0 - hp.bc_weight) * jnp.mean(q)
         scale = hp.td3bc_alpha / jax.lax.stop_gradient(jnp.mean(jnp.abs(q)) + 1e-6)
@@ -253,9 +261,23 @@ class Agent:
                              actor_target=jax.tree.map(jnp.array, actor)), loss
 
 
+def bc_errors(agent: Agent, actor_params, demos: Demonstrations) -> jax.Array:
+    """``[B]`` squared distances ``||π(window_j) - a*_j||²`` (summed over the 6 action elements)."""
+    return jnp.sum(jnp.square(agent.act(actor_params, demos.obs_window) - demos.action), -1)
+
+
 def bc_loss(agent: Agent, actor_params, demos: Demonstrations) -> jax.Array:
     """``L_BC = mean_j ||π(window_j) - a*_j||²`` (sum over the 6 action elements, mean over the batch)."""
-    return jnp.mean(jnp.sum(jnp.square(agent.act(actor_params, demos.obs_window) - demos.action), -1))
+    return jnp.mean(bc_errors(agent, actor_params, demos))
+
+
+def q_filter(agent: Agent, actor_params, critic_params, demos: Demonstrations) -> jax.Array:
+    """``[B]`` float 1 where ``Q_1(s_j, a*_j) > Q_1(s_j, π(s_j))`` (the critic prefers the expert's
+    action), else 0; no gradient flows through it."""
+    inputs = agent.critic_inputs(actor_params, demos.obs_window)
+    actions = jnp.stack([demos.action, agent.act(actor_params, demos.obs_window)])
+    q = jax.vmap(lambda a: agent.q_values(critic_params, inputs, a)[0])(actions)
+    return jax.lax.stop_gradient((q[0] > q[1]).astype(jnp.float32))
 
 
 def make_agent(config: TrainConfig) -> Agent:
