@@ -63,8 +63,10 @@ PRESETS: dict[str, Preset] = {
         description="all five algorithms x 4 seeds in under 10 minutes on 2 CPU cores (compilation "
                     "included); observation-only PD controller as the BC expert",
         # The from-scratch agents at their experiments.train defaults (the stable recipe converges
-        # there); the BC agents start from a cloned PD expert and need few online episodes.
-        episodes={"ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 256, "td3_lstm_bc": 128},
+        # there); the BC agents start from a cloned PD expert, which the Q-filtered online phase
+        # keeps (TD3-LSTM-BC, 4 seeds: 0.0404-0.0407 at 3200 episodes, never above 0.044), so they
+        # get shorter runs than their defaults and the preset stays under 10 minutes.
+        episodes={"ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 2400, "td3_lstm_bc": 3200},
         expert="pd",
     ),
     # The paper: 1000 episodes x 4 seeds per algorithm, dt 0.1, 200 steps; 8 envs side by side

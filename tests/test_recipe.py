@@ -29,8 +29,8 @@ def test_paper_recipe_is_the_old_learner():
 
 
 @pytest.mark.parametrize("algorithm, recipe", [("ddpg", "stable"), ("td3", "stable"),
-                                               ("td3_lstm", "stable"), ("td3_bc", "paper"),
-                                               ("td3_lstm_bc", "paper")])
+                                               ("td3_lstm", "stable"), ("td3_bc", "stable"),
+                                               ("td3_lstm_bc", "stable")])
 def test_default_recipe_per_algorithm(algorithm, recipe):
     c = TrainConfig(algorithm=algorithm)
     assert c.recipe == recipe
@@ -41,7 +41,8 @@ def test_default_recipe_per_algorithm(algorithm, recipe):
 
 def test_lstm_window_per_recipe():
     assert TrainConfig(algorithm="td3_lstm").window == 2
-    assert TrainConfig(algorithm="td3_lstm_bc").window == 8
+    assert TrainConfig(algorithm="td3_lstm_bc").window == 2
+    assert TrainConfig(algorithm="td3_lstm_bc", recipe="paper").window == 8
     assert TrainConfig(algorithm="td3_lstm", recipe="paper").window == 8
     assert TrainConfig(algorithm="td3").window == 1 and TrainConfig(algorithm="td3_lstm", window=5).window == 5
 

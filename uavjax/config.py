@@ -46,19 +46,22 @@ RECIPES: dict[str, dict[str, Any]] = {
 RECIPE_PER_ALGORITHM: dict[tuple[str, str], dict[str, Any]] = {
     ("stable", "td3_lstm"): dict(actor_lr=1.5e-4),
 }
-# From scratch the ``stable`` recipe; the BC agents start from a cloned expert, for which the
-# ``paper`` recipe was measured (0.0400-0.0406 on every seed).
+# Every algorithm learns under the ``stable`` recipe. The BC agents' online phase there is Q-filtered
+# (docs/learning.md, "Leaving the expert behind"): TD3-LSTM-BC, 4 seeds, 5600 episodes, from the
+# cloned PD (0.0406) to 0.0398-0.0403 and never above 0.044 on the way, from the cloned weak PD
+# (0.0701-0.0710) to 0.0405-0.0413; the paper recipe with TD3+BC stayed at its expert (0.0400-0.0406
+# from the PD, 0.065 from the weak PD).
 DEFAULT_RECIPES: dict[str, str] = {
-    "ddpg": "stable", "td3": "stable", "td3_lstm": "stable", "td3_bc": "paper", "td3_lstm_bc": "paper",
+    "ddpg": "stable", "td3": "stable", "td3_lstm": "stable", "td3_bc": "stable", "td3_lstm_bc": "stable",
 }
 
 # Training length per algorithm when ``episodes`` is not given, measured on the 2-core CPU
 # (docs/learning.md). From scratch, under the ``stable`` recipe, every seed of TD3 is at 0.043-0.044 after
-# 4800 episodes (150 rounds of 32 envs), TD3-LSTM at 0.043-0.044 after 5600; the BC agents start from a cloned expert and need far fewer
-# episodes. TD3-LSTM-BC's evaluation stops moving after ~512 online episodes (4 seeds: 0.0401-0.0402 at
-# 512, 0.0400-0.0402 at 1024, 0.0400-0.0401 at 2048).
+# 4800 episodes (150 rounds of 32 envs), TD3-LSTM at 0.043-0.044 after 5600. The BC agents' Q-filtered
+# online phase leaves a weak expert in about as many episodes as the same network needs from scratch
+# (TD3-LSTM-BC from the weak PD: 0.0415-0.0423 at 3200, 0.0405-0.0413 at 5600).
 DEFAULT_EPISODES: dict[str, int] = {
-    "ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 2048, "td3_lstm_bc": 1024,
+    "ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 4800, "td3_lstm_bc": 5600,
 }
 
 
@@ -93,7 +96,7 @@ class TrainConfig:
         the window. ``*_bc``: behaviour-cloning pre-training of the actor from an expert dataset.
       env: the training environment.
       recipe: ``stable`` or ``paper`` (:data:`RECIPES`): the values of the fields left at ``None``
-        below (``None``: :data:`DEFAULT_RECIPES`, ``stable`` from scratch, ``paper`` for BC agents).
+        below (``None``: :data:`DEFAULT_RECIPES`, ``stable`` for every algorithm).
       window: k, observations per actor input (``None``: 1 for MLP actors; for LSTM actors 8 under
         the ``paper`` recipe, 2 under ``stable``: two frames give the target's velocity by finite
         difference, which is what the memory is for on these references, at a quarter of the cost).
@@ -116,9 +119,9 @@ class TrainConfig:
       bc_regularisation: online actor loss: ``none`` (``-Q``, Algorithm 1), ``paper``
         (``λ_bc·L_BC - (1-λ_bc)·Q``), ``td3bc`` (``L_BC - α·Q/mean|Q|``) or ``qfilter`` (``td3bc``
         with the BC term only on demonstrations whose expert action the critic rates higher than the
-        actor's, Nair et al. 2018); ``None``: ``td3bc`` for
-        the BC agents (measured: with ``none`` the online phase wrecks the cloned policy within a
-        few thousand actor updates, README "Learning results"), ``none`` for the others.
+        actor's, Nair et al. 2018); ``None``: for the BC agents ``qfilter`` under the ``stable`` recipe
+        (measured: it leaves a weak expert behind and keeps a good one, where ``none`` first wrecks
+        the clone, docs/learning.md) and ``td3bc`` under ``paper``; ``none`` for the others.
       n_step: steps of the TD target, ``y = Σ_{i<n} γ^i r_{t+i} + γ^n · min Q'(s_{t+n}, a')``
         (shorter at episode ends; :func:`uavjax.replay.sample`). 1 is the paper's one-step target.
       bootstrap_truncation: bootstrap the TD target through time-limit ends (SPEC §2) instead of the
@@ -212,7 +215,8 @@ class TrainConfig:
         if self.episodes is None:
             object.__setattr__(self, "episodes", DEFAULT_EPISODES[self.algorithm])
         if self.bc_regularisation is None:
-            object.__setattr__(self, "bc_regularisation", "td3bc" if self.uses_bc else "none")
+            object.__setattr__(self, "bc_regularisation", "none" if not self.uses_bc
+                               else "qfilter" if self.recipe == "stable" else "td3bc")
         if self.window is None:
             object.__setattr__(self, "window", (8 if self.recipe == "paper" else 2) if self.uses_lstm else 1)
         for name in ("window", "episodes", "num_envs", "updates_per_step", "batch_size",

@@ -1,14 +1,15 @@
 """Does the online phase improve on its expert? An ablation of the BC agents' online phase.
 
-For each expert (the observation-only PD controller with its default deadbeat gains, and the plain
-linear PD), trains TD3-LSTM-BC on 4 seeds four ways (:data:`METHODS`) — behaviour cloning only, BC
-followed by plain TD3 (the paper's Algorithm 1), BC followed by the TD3+BC-regularised online phase
-(this project's default), and the same with 3-step targets, 3 critic updates per lockstep step and
-α = 5 — and evaluates every policy deterministically on the spiral (SPEC §4), under the paper's
-action noise (σ = 0.5, 8 noise episodes) and at dt 0.05, beside the expert itself and the limit.
+For each expert (:data:`EXPERTS`: the observation-only PD with its deadbeat gains, the plain linear
+PD, the weak PD), trains TD3-LSTM-BC on 4 seeds several ways (:data:`METHODS`; by default behaviour
+cloning only, the paper recipe's TD3+BC online phase, plain TD3 after BC (the paper's Algorithm 1) on
+the stable learner, and the Q-filtered online phase, this project's default) and evaluates every
+policy deterministically on the spiral (SPEC §4), under the paper's action noise (σ = 0.5, 8 noise
+episodes) and at dt 0.05, beside the expert itself, each seed's own BC start and the limit, with the
+share of the expert-to-limit gap each row closes.
 
-    python -m experiments.studies.ablation [--algorithm td3_lstm_bc] [--seeds 4] [--episodes 1024]
-    python -m experiments.studies.ablation --algorithm td3_bc --experts pd --methods bc_only bc_td3 bc_td3bc
+    python -m experiments.studies.ablation [--algorithm td3_lstm_bc] [--seeds 4] [--episodes 5600]
+    python -m experiments.studies.ablation --algorithm td3_bc --experts pd --methods bc_only bc_td3 bc_qfilter
 
 Every method trains through :func:`uavjax.runner.run_training` into ``OUT/<expert>/<method>/``
 (checkpoints, resume, the non-finite stop; ``bc_only`` stops after behaviour cloning, its checkpoint
@@ -49,26 +50,32 @@ NOISE_EPISODES = 8
 
 
 METHODS: dict[str, dict] = {
-    "bc_only": {"bc_regularisation": "td3bc"},   # Phase 1 only (the online phase is not run)
-    "bc_td3": {"bc_regularisation": "none"},     # Algorithm 1: BC, then plain TD3
-    "bc_td3bc": {"bc_regularisation": "td3bc"},  # the default: TD3+BC-regularised online phase
-    # The default with a better-fitted critic: 3-step targets, 3 updates per lockstep step, α 5.
-    "bc_td3bc_nstep": {"bc_regularisation": "td3bc", "n_step": 3, "updates_per_step": 3,
-                       "td3bc_alpha": 5.0},
-    # Algorithm 1 on the from-scratch learner of docs/learning.md (the `stable` recipe).
+    "bc_only": {},                                # Phase 1 only (the online phase is not run)
+    # The online phase on the paper's learner (the `paper` recipe): Algorithm 1, plain TD3 after BC;
+    # TD3+BC (this project's default before the Q-filter); the latter with 3-step targets, 3 critic
+    # updates per lockstep step and α 5.
+    "bc_td3": {"recipe": "paper", "bc_regularisation": "none"},
+    "bc_td3bc": {"recipe": "paper", "bc_regularisation": "td3bc"},
+    "bc_td3bc_nstep": {"recipe": "paper", "bc_regularisation": "td3bc", "n_step": 3,
+                       "updates_per_step": 3, "td3bc_alpha": 5.0},
+    # The same losses on the from-scratch learner of docs/learning.md (the `stable` recipe); the
+    # Q-filtered one is the default.
     "bc_td3_stable": {"recipe": "stable", "bc_regularisation": "none"},
     "bc_td3bc_stable": {"recipe": "stable", "bc_regularisation": "td3bc"},
+    "bc_qfilter": {"recipe": "stable", "bc_regularisation": "qfilter"},
 }
 """The online phases compared: TrainConfig overrides per method."""
 
 METHOD_DESCRIPTIONS: dict[str, str] = {
     "bc_only": "no online phase",
-    "bc_td3": "{episodes} online episodes of plain TD3, the paper's Algorithm 1",
-    "bc_td3bc": "{episodes} online episodes regularised by TD3+BC, this project's default",
+    "bc_td3": "{episodes} online episodes of plain TD3, the paper's Algorithm 1 (paper recipe)",
+    "bc_td3bc": "{episodes} online episodes regularised by TD3+BC (paper recipe)",
     "bc_td3bc_nstep": "{episodes} online episodes regularised by TD3+BC with 3-step targets, 3 critic "
-                      "updates per lockstep step and α = 5",
+                      "updates per lockstep step and α = 5 (paper recipe)",
     "bc_td3_stable": "{episodes} online episodes of plain TD3 (Algorithm 1) under the stable recipe",
     "bc_td3bc_stable": "{episodes} online episodes regularised by TD3+BC under the stable recipe",
+    "bc_qfilter": "{episodes} online episodes with the Q-filtered BC term under the stable recipe, "
+                  "this project's default",
 }
 """One phrase per :data:`METHODS` entry for reports (``{episodes}``: the online episodes)."""
 
@@ -87,9 +94,9 @@ class Args:
     """seeds per method, trained side by side"""
     episodes: Optional[int] = None
     """online episodes per seed (default: TrainConfig's for the algorithm)"""
-    experts: tuple[str, ...] = ("pd", "pd_linear")
-    """experts cloned (pd: the deadbeat PD; pd_linear: the plain linear PD)"""
-    methods: tuple[str, ...] = ("bc_only", "bc_td3", "bc_td3bc", "bc_td3bc_nstep")
+    experts: tuple[str, ...] = ("pd", "pd_linear", "pd_weak")
+    """experts cloned (pd: the deadbeat PD; pd_linear: the plain linear PD; pd_weak: the weak PD)"""
+    methods: tuple[str, ...] = ("bc_only", "bc_td3bc", "bc_td3_stable", "bc_qfilter")
     """online phases compared (see METHODS)"""
     num_envs: Optional[int] = None
     bc_steps: Optional[int] = None

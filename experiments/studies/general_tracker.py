@@ -83,7 +83,9 @@ def train_config(args: Args):
     """The study's :class:`~uavjax.config.TrainConfig`."""
     from uavjax.config import TrainConfig
 
-    return TrainConfig(algorithm="td3_lstm_bc", env=TRAIN_ENV, episodes=args.episodes,
+    # The paper recipe (TD3+BC online phase, window 8): what this study was measured with
+    # (docs/studies.md); the Q-filtered stable default has not been measured on the distribution.
+    return TrainConfig(algorithm="td3_lstm_bc", recipe="paper", env=TRAIN_ENV, episodes=args.episodes,
                        bc_steps=args.bc_steps, bc_batch_size=args.bc_batch_size, bc_lr=args.bc_lr,
                        lstm_size=args.lstm_size, actor_hidden=tuple(args.actor_hidden),
                        chunk_rounds=max(1, min(4, args.episodes // 32)))
