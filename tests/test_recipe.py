@@ -197,3 +197,21 @@ def test_training_env_starts_moving_and_evaluation_at_rest():
     assert np.abs(p).max() <= 1.0 + 1e-6
     assert config.env.evaluation_config().initial_state == "rest"
     assert dataclasses.replace(config, exploring_start_velocity=0.0).training_env() == config.env
+
+
+def test_a_recipe_is_not_replaced_on_a_built_config():
+    """``replace(recipe=...)`` would relabel a config whose fields came from the old recipe (the
+    ablation's paper-recipe rows once trained under stable values that way): refused, and the
+    ablation builds each method's config whole, so a method's recipe sets what it governs."""
+    from experiments.studies import ablation
+
+    c = TrainConfig(algorithm="td3_lstm_bc")
+    with pytest.raises(ConfigError, match="replace\\(recipe='paper'\\).*build TrainConfig"):
+        c.replace(recipe="paper")
+    assert c.replace(recipe="stable") == c
+    paper = ablation.train_config(ablation.Args(), "bc_td3bc")
+    assert (paper.recipe, paper.window, paper.tau, paper.target_update, paper.bc_regularisation) == (
+        "paper", 8, RECIPES["paper"]["tau"], "with_actor", "td3bc")
+    stable = ablation.train_config(ablation.Args(), "bc_qfilter")
+    assert (stable.recipe, stable.window, stable.tau, stable.bc_regularisation) == (
+        "stable", 2, RECIPES["stable"]["tau"], "qfilter")

@@ -137,7 +137,7 @@ BC = TrainConfig(
     algorithm="td3_bc", window=1, episodes=8, num_envs=4, updates_per_step=1, warmup_steps=10,
     actor_freeze_steps=10, exploration_noise=0.5, n_step=3, batch_size=16, buffer_steps=20,
     bc_steps=5, bc_batch_size=8, actor_hidden=(8,), critic_hidden=(8,), chunk_rounds=2,
-    env=EnvConfig(episode_steps=10))
+    recipe="paper", env=EnvConfig(episode_steps=10))  # the paper's constant exploration noise
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from uavjax.envs.uav_env import EnvConfig
 TINY = dict(algorithm="td3_bc", window=1, episodes=16, num_envs=4, updates_per_step=1,
             batch_size=16, buffer_steps=40, warmup_steps=4, policy_delay=2, actor_freeze_steps=0,
             actor_hidden=(16,), critic_hidden=(16,), lstm_size=8, bc_steps=10, bc_batch_size=16,
-            bc_regularisation="none", chunk_rounds=2)
+            bc_regularisation="none", chunk_rounds=2, recipe="paper")
 EPISODE_STEPS = 10
 CONFIG = TrainConfig(env=EnvConfig(episode_steps=EPISODE_STEPS), **TINY)
 SEEDS = (0, 1)

@@ -340,7 +340,13 @@ class TrainConfig:
         )
 
     def replace(self, **overrides: Any) -> "TrainConfig":
+        """This config with some fields changed. ``recipe`` cannot change here: the fields it governs
+        were resolved when this config was built, and would keep the old recipe's values."""
         check_known_fields("TrainConfig", TrainConfig, overrides)
+        if "recipe" in overrides and overrides["recipe"] != self.recipe:
+            raise ConfigError(f"TrainConfig.replace(recipe={overrides['recipe']!r}) on a config built "
+                              f"under recipe {self.recipe!r} would keep that recipe's values; build "
+                              f"TrainConfig(recipe={overrides['recipe']!r}, ...) instead")
         return dataclasses.replace(self, **overrides)
 
     def to_dict(self) -> dict:

@@ -115,12 +115,14 @@ SIZE_FIELDS = ("num_envs", "bc_steps", "batch_size", "bc_batch_size", "lstm_size
                "critic_hidden")
 
 
-def train_config(args: Args):
-    """The TrainConfig every method starts from (its overrides of :data:`METHODS` go on top)."""
+def train_config(args: Args, method: str | None = None):
+    """The TrainConfig of ``method`` (:data:`METHODS`), or, without one, of the algorithm's defaults.
+    Built in one go, so that a method's ``recipe`` sets every field it governs."""
     from uavjax.config import TrainConfig
 
     sizes = {k: getattr(args, k) for k in SIZE_FIELDS if getattr(args, k) is not None}
-    return TrainConfig(algorithm=args.algorithm, episodes=args.episodes, **sizes)
+    overrides = METHODS[method] if method is not None else {}
+    return TrainConfig(algorithm=args.algorithm, episodes=args.episodes, **sizes, **overrides)
 
 
 def study_args(args: Args) -> dict:
@@ -198,7 +200,7 @@ def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, 
             reuse=resume)
         for method in args.methods:
             t0 = time.time()
-            config = base.replace(**METHODS[method])
+            config = train_config(args, method)
             result = run_training(config, args.seeds, out / expert_name, expert=dataset, name=method,
                                   resume=resume, overwrite=overwrite, checkpoint_every=None,
                                   checkpoint_interval=30.0,
