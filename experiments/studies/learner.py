@@ -129,7 +129,8 @@ def _fresh(base, recipe: str, keep: dict):
     from uavjax.config import RECIPES, TrainConfig
 
     d = base.to_dict()
-    for name in RECIPES[recipe]:
+    # The recipe's own fields and the two it implies (the LSTM window, the BC agents' online loss).
+    for name in (*RECIPES[recipe], "window", "bc_regularisation"):
         d[name] = keep.get(name)
     d["recipe"] = recipe
     return TrainConfig.from_dict(d)
