@@ -18,8 +18,8 @@ The pipeline of the paper's Section 4.3, one stage after the other, each printed
 6. ``--studies general_tracker ablation`` (default: none for ``quick`` and ``smoke``, both for
    ``paper``; ``--studies`` alone: none): run each named study of :mod:`experiments.studies` after
    the paper's experiments into ``DIR/<study>/`` — ``general_tracker`` (one TD3-LSTM-BC on a
-   distribution of references, scored on held-out ones) and ``ablation`` (BC only / BC + TD3 /
-   BC + TD3+BC against the expert). The ``smoke`` preset runs them at tiny sizes
+   distribution of references, scored on held-out ones) and ``ablation`` (BC only and the online
+   phases, TD3+BC / plain TD3 / the Q-filter, against the expert). The ``smoke`` preset runs them at tiny sizes
    (``Preset.study_sizes``), the others at the studies' own defaults;
 7. render ``DIR/report.md`` once: Tables 2–7 beside the paper's figures, then one section per study,
    all from ``metrics.json`` and the studies' JSON (``DIR/<study>/<study>.json``).
