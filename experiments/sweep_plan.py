@@ -96,6 +96,7 @@ PRESETS: dict[str, Preset] = {
                                 "lstm_size": 8, "actor_hidden": [16], "expert_episodes": 2,
                                 "references": ["spiral/test", "spiral/default"]},
             "ablation": {"seeds": 2, "episodes": 8, "num_envs": 4, "experts": ["pd"], "bc_steps": 20,
+                         "methods": ["bc_only", "bc_td3bc", "bc_qfilter"],
                          "batch_size": 32, "bc_batch_size": 32, "lstm_size": 8, "actor_hidden": [16],
                          "critic_hidden": [16], "expert_episodes": 4, "noise_episodes": 2},
             "learner": {"seeds": 2, "episodes": 64, "episode_steps": 10, "warmup_steps": 16,

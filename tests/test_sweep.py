@@ -245,7 +245,7 @@ def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_p
     for key, label in (("expert", "expert itself (gains for each condition's dt)"),
                        ("expert_as_cloned", "expert as cloned (dt 0.1 gains)")):
         assert rows[("pd", label)][:3] == [f"{ab['pd'][key][c]:.4f}" for c in conditions]
-    for method in ablation.Args().methods:
+    for method in sweep.PRESETS["smoke"].study_sizes["ablation"]["methods"]:
         per_seed = ab["pd"][method]
         assert rows[("pd", method)][:4] == [f"{np.mean(per_seed[c]):.4f} ± {np.std(per_seed[c]):.4f}"
                                             for c in conditions] + [f"{max(per_seed['clean']):.4f}"]
