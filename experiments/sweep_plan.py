@@ -64,7 +64,7 @@ PRESETS: dict[str, Preset] = {
                     "included); observation-only PD controller as the BC expert",
         # The from-scratch agents at their experiments.train defaults (the stable recipe converges
         # there); the BC agents start from a cloned PD expert, which the Q-filtered online phase
-        # keeps: TD3-LSTM-BC (4 seeds) is at 0.0404-0.0407 after 3200 episodes, never above 0.044, so
+        # keeps: TD3-LSTM-BC (4 seeds) ends at 0.0401-0.0404 after 3200 episodes (this preset, measured), so
         # it gets a shorter run than its default; TD3-BC needs its default 4800 (0.0409-0.0414 at
         # 2400, 0.0403-0.0409 at 4000, 0.0399-0.0405 at 4800).
         episodes={"ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 4800, "td3_lstm_bc": 3200},

@@ -206,11 +206,11 @@ class Agent:
         q = jax.vmap(self.critic.apply, in_axes=(0, None, None))(critic_params, inputs, action)[0]
         if self.bc_regularisation == "none":
             return -jnp.mean(q)
+        demo_action = self.act(actor_params, demos.obs_window)  # once, for the filter and L_BC
+        errors = bc_errors(demo_action, demos.action)
         if self.bc_regularisation == "qfilter":
-            bc = jnp.mean(q_filter(self, actor_params, critic_params, demos)
-                          * bc_errors(self, actor_params, demos))
-        else:
-            bc = bc_loss(self, actor_params, demos)
+            errors = q_filter(self, actor_params, critic_params, demos, demo_action) * errors
+        bc = jnp.mean(errors)
         if self.bc_regularisation == "paper":
             return hp.bc_weight * bc - (1.0 - hp.bc_weight) * jnp.mean(q)
         scale = hp.td3bc_alpha / jax.lax.stop_gradient(jnp.mean(jnp.abs(q)) + 1e-6)
@@ -261,21 +261,22 @@ class Agent:
                              actor_target=jax.tree.map(jnp.array, actor)), loss
 
 
-def bc_errors(agent: Agent, actor_params, demos: Demonstrations) -> jax.Array:
-    """``[B]`` squared distances ``||π(window_j) - a*_j||²`` (summed over the 6 action elements)."""
-    return jnp.sum(jnp.square(agent.act(actor_params, demos.obs_window) - demos.action), -1)
+def bc_errors(action: jax.Array, expert_action: jax.Array) -> jax.Array:
+    """``[B]`` squared distances ``||a_j - a*_j||²`` (summed over the 6 action elements)."""
+    return jnp.sum(jnp.square(action - expert_action), -1)
 
 
 def bc_loss(agent: Agent, actor_params, demos: Demonstrations) -> jax.Array:
     """``L_BC = mean_j ||π(window_j) - a*_j||²`` (sum over the 6 action elements, mean over the batch)."""
-    return jnp.mean(bc_errors(agent, actor_params, demos))
+    return jnp.mean(bc_errors(agent.act(actor_params, demos.obs_window), demos.action))
 
 
-def q_filter(agent: Agent, actor_params, critic_params, demos: Demonstrations) -> jax.Array:
+def q_filter(agent: Agent, actor_params, critic_params, demos: Demonstrations,
+             demo_action: jax.Array) -> jax.Array:
     """``[B]`` float 1 where ``Q_1(s_j, a*_j) > Q_1(s_j, π(s_j))`` (the critic prefers the expert's
-    action), else 0; no gradient flows through it."""
+    action; ``demo_action`` is ``π(s_j)``), else 0; no gradient flows through it."""
     inputs = agent.critic_inputs(actor_params, demos.obs_window)
-    actions = jnp.stack([demos.action, agent.act(actor_params, demos.obs_window)])
+    actions = jnp.stack([demos.action, demo_action])
     q = jax.vmap(lambda a: agent.q_values(critic_params, inputs, a)[0])(actions)
     return jax.lax.stop_gradient((q[0] > q[1]).astype(jnp.float32))
 
