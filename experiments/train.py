@@ -22,6 +22,12 @@ target_noise_clip, bc_weight, td3bc_alpha), each point's runs in ``DIR/<algorith
 and writes ``grid_ranking.md``/``.json`` and ``grid_eval_mae.png`` beside them
 (:mod:`uavjax.grid_report`).
 
+``--num-processes P --process-id I`` shares the run among P processes (:mod:`uavjax.processes`), on
+one machine or several: each runs the same command with its own I and trains its contiguous share of
+the seeds, writing the same ``seed_<i>/`` outputs a one-process run would (checkpoints per process in
+``checkpoints/process_<I>_of_<P>/``); process 0 waits for every seed's outputs in ``--out`` and
+prints them all. On one machine give each process its share of the cores with ``--devices``.
+
 An ``--out`` that holds a run of another config (or other seeds, or other expert data) is refused,
 naming the differing fields, unless ``--overwrite`` is given; ``--no-resume`` starts this same run over.
 
@@ -39,6 +45,7 @@ if __name__ == "__main__":  # before jax starts its backend; XLA_FLAGS of your o
 
 import dataclasses
 import sys
+import time
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -97,6 +104,15 @@ class Options:
     devices: Optional[int] = None
     """XLA CPU devices the seeds are split over (default: one per core; each gets an equal share of
     the seeds, so at most the largest divisor of --seeds is used)"""
+    num_processes: int = 1
+    """processes sharing this run (uavjax.processes): every one runs the same command with its own
+    --process-id and trains its contiguous share of the seeds, on one machine or several (sharing
+    --out: process 0 then waits for every seed and prints them all)"""
+    process_id: int = 0
+    """this process's index in [0, --num-processes)"""
+    wait_for_all: bool = True
+    """with --num-processes: process 0 waits for every seed's outputs in --out and prints them all
+    (--no-wait-for-all where the processes do not share --out)"""
     config: Annotated[TrainOptions, tyro.conf.arg(name="")] = dataclasses.field(default_factory=TrainOptions)
 
 
@@ -175,10 +191,11 @@ def prepare(options: Options):
                          "number >= 0")
     if not options.expert_noise >= 0:
         raise UsageError(f"--expert-noise = {options.expert_noise} is invalid: allowed a number >= 0")
+    process = _process_share(options)
     check_output_dir(options.out)
     seeds = list(range(options.first_seed, options.first_seed + options.seeds))
     if not options.overwrite:  # before the expert data are collected into --out
-        check_run_dir(options.out, config, seeds, grid=grid)
+        check_run_dir(options.out, config, seeds, grid=grid, process=process)
     expert = None
     if config.uses_bc:
         from uavjax import experts
@@ -206,11 +223,13 @@ def train(options: Options) -> int:
     from uavjax.grid_report import run_grid
     from uavjax.runner import run_training
 
+    started = time.time()
     try:
         config, seeds, expert, grid = prepare(options)
     except OSError as e:  # an unusable --out (or a full disk) before anything ran: a bad argument
         raise UsageError(str(e)) from e
-    kwargs = dict(expert=expert, resume=options.resume, progress=options.progress,
+    process = _process_share(options)
+    kwargs = dict(expert=expert, resume=options.resume, progress=options.progress, process=process,
                   keep_checkpoints=options.keep_checkpoints, checkpoint_every=options.checkpoint_every,
                   checkpoint_interval=(options.checkpoint_seconds if options.checkpoint_every is None
                                        else None), overwrite=options.overwrite)
@@ -232,7 +251,36 @@ def train(options: Options) -> int:
               f"ranking in {ranked.files[0]}")
     print(f"compile {result.compile_seconds:.1f} s, run {result.run_seconds:.1f} s, "
           f"checkpoints {result.checkpoint_seconds:.1f} s")
+    if process is not None and process.index == 0 and options.wait_for_all:
+        from uavjax.processes import wait_for_outputs
+
+        print(f"waiting for the other {process.count - 1} process(es) to write their seeds in "
+              f"{result.run_dir} ...", file=sys.stderr)
+        every = wait_for_outputs(result.run_dir, seeds, since=started)
+        print(f"all {process.count} processes: " + ", ".join(
+            f"seed {m['seed']} {m['evaluation']['position']['mae']['overall']:.4f}" for m in every))
     return 0
+
+
+def _process_share(options: Options):
+    """``--num-processes``/``--process-id`` as a :class:`~uavjax.processes.ProcessShare` (``None``
+    for one process), checked against ``--seeds`` and ``--grid``."""
+    from uavjax.processes import ProcessShare
+
+    if options.num_processes == 1 and options.process_id == 0:
+        return None
+    try:
+        process = ProcessShare(options.process_id, options.num_processes)
+    except ValueError as e:
+        raise UsageError(str(e).replace("ProcessShare.count", "--num-processes")
+                         .replace("ProcessShare.index", "--process-id").replace("count =", "--num-processes =")) from e
+    if options.grid:
+        raise UsageError("--grid with --num-processes > 1 is not supported (each process would rank "
+                         "only its own seeds): run a grid in one process")
+    if options.seeds < options.num_processes:
+        raise UsageError(f"--seeds = {options.seeds} cannot be shared by --num-processes = "
+                         f"{options.num_processes}: every process needs at least one seed")
+    return process
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -34,7 +34,7 @@ def atomic_write(path: str | os.PathLike, data: bytes | str | Writer) -> Path:
     The parent directory must exist.
     """
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # per process: two writers never share it
     try:
         with open(tmp, "wb") as f:
             if callable(data):

@@ -7,6 +7,7 @@ when asked to.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -18,6 +19,7 @@ from uavjax.checkpoint import (Checkpointer, CheckpointError, ConfigMismatchErro
                                describe_differences)
 from uavjax.config import TrainConfig
 from uavjax.grid import REPORT_FILES, Grid, as_grid
+from uavjax.processes import ProcessShare
 from uavjax.validation import is_integer
 
 
@@ -93,18 +95,26 @@ def _refusal(run_dir: Path, mismatch: ConfigMismatchError) -> ConfigMismatchErro
         "or overwrite it (overwrite=True; --overwrite on the command line)", mismatch.fields)
 
 
+def checkpoint_dir(run_dir: str | Path, process: ProcessShare | None = None) -> Path:
+    """Where a run's checkpoints go: ``run_dir/checkpoints``, or, for one process of a run shared by
+    several (:mod:`uavjax.processes`), its ``run_dir/checkpoints/process_<i>_of_<n>``."""
+    base = Path(run_dir) / "checkpoints"
+    return base if process is None or process.count == 1 else base / process.checkpoint_subdir
+
+
 def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequence[int],
-                  name: str | None = None, grid=None) -> None:
+                  name: str | None = None, grid=None, process: ProcessShare | None = None) -> None:
     """Raise :class:`~uavjax.checkpoint.ConfigMismatchError` if ``out_dir/<name>/`` (default name:
     the algorithm) holds a run of another config or other seeds (what :func:`run_training` refuses
     without ``overwrite``); for a command line to call before it collects expert data or compiles.
-    ``grid``: the run's hyperparameter grid (:func:`uavjax.grid.as_grid` forms). Creates nothing."""
+    ``grid``: the run's hyperparameter grid (:func:`uavjax.grid.as_grid` forms); ``process``: this
+    process's share of a run shared by several (its checkpoints are checked). Creates nothing."""
     grid = as_grid(grid)
     grid = None if grid is None else grid.to_json()
     run_dir = Path(out_dir) / (name or config.algorithm)
-    if (run_dir / "checkpoints").is_dir():
-        with Checkpointer(run_dir / "checkpoints") as ckpt:
-            mismatch = _find_mismatch(ckpt, run_dir, config, normalise_seeds(seeds), None, grid)
+    if checkpoint_dir(run_dir, process).is_dir():
+        with Checkpointer(checkpoint_dir(run_dir, process)) as ckpt:
+            mismatch = _find_mismatch(ckpt, run_dir, config, process_seeds(seeds, process), None, grid)
     elif _output_dirs(run_dir):  # outputs without checkpoints: no Checkpointer (it would create one)
         mismatch = _foreign_outputs(run_dir, config, grid)
     else:
@@ -126,13 +136,22 @@ def prepare_run_dir(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, seed
                   file=sys.stderr)
         ckpt.delete_all()
         for seed_dir in _output_dirs(run_dir):
-            shutil.rmtree(seed_dir)
-            if seed_dir.parent != run_dir and not any(seed_dir.parent.iterdir()):
-                seed_dir.parent.rmdir()  # a grid point's directory, now empty
+            # ignore_errors: in a run shared by several processes, another may be removing it too
+            shutil.rmtree(seed_dir, ignore_errors=True)
+            if seed_dir.parent != run_dir and seed_dir.parent.is_dir() and not any(seed_dir.parent.iterdir()):
+                with contextlib.suppress(OSError):
+                    seed_dir.parent.rmdir()  # a grid point's directory, now empty
         for name in REPORT_FILES:  # a grid's ranking and plot: rewritten when the new run ends
             (run_dir / name).unlink(missing_ok=True)
     elif not resume and ckpt.steps:
         ckpt.delete_all()
+
+def process_seeds(seeds: int | Sequence[int], process: ProcessShare | None = None) -> tuple[int, ...]:
+    """The seeds this process trains: all of them (normalised), or its share of a run shared by
+    several processes (:mod:`uavjax.processes`)."""
+    seeds = normalise_seeds(seeds)
+    return seeds if process is None else process.seeds(seeds)
+
 
 def normalise_seeds(seeds: int | Sequence[int]) -> tuple[int, ...]:
     """``4`` → ``(0, 1, 2, 3)``; a sequence of distinct integers in [0, 2³¹) stays as it is."""
@@ -146,4 +165,4 @@ def normalise_seeds(seeds: int | Sequence[int]) -> tuple[int, ...]:
     return out
 
 
-__all__ = ["OutputError", "check_output_dir", "check_run_dir", "normalise_seeds", "prepare_run_dir"]
+__all__ = ["OutputError", "check_output_dir", "checkpoint_dir", "check_run_dir", "normalise_seeds", "process_seeds", "prepare_run_dir"]

@@ -54,8 +54,10 @@ from uavjax.grid import Grid, as_grid
 from uavjax.io import atomic_text, to_jsonable
 from uavjax.nonfinite import NonFiniteError, check_finite, has_nonfinite
 from uavjax.policy import load_policy, save_policy
+from uavjax.processes import ProcessShare
 from uavjax.programs import _CACHE, _Programs, _abstract, _program_entry, _programs, clear_cache  # noqa: F401
-from uavjax.run_dir import OutputError, check_output_dir, check_run_dir, normalise_seeds, prepare_run_dir
+from uavjax.run_dir import (OutputError, check_output_dir, check_run_dir, checkpoint_dir, normalise_seeds,
+                            prepare_run_dir, process_seeds)
 from uavjax.run_logs import (EVAL_FIELDS, append, complete_logs, empty_logs, write_bc_loss_csv,
                              write_round_csv)
 from uavjax.validation import is_integer
@@ -138,12 +140,14 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                  expert: ExpertDataset | str | Path | None = None, resume: bool = True,
                  progress: bool = True, *, keep_checkpoints: int = 3, checkpoint_every: int | None = 1,
                  checkpoint_interval: float | None = None, stop_after_chunks: int | None = None, overwrite: bool = False,
-                 name: str | None = None, grid: Grid | dict | Sequence[str] | None = None) -> TrainingResult:
+                 name: str | None = None, grid: Grid | dict | Sequence[str] | None = None,
+                 process: ProcessShare | tuple[int, int] | None = None) -> TrainingResult:
     """Train ``config`` for every seed (see the module docstring for what is written where).
 
     Args:
       config: the run.
-      seeds: a count (``4`` → seeds 0–3) or the seeds themselves.
+      seeds: a count (``4`` → seeds 0–3) or the seeds themselves (with ``process``: all the run's
+        seeds, of which this process trains its share).
       out_dir: results go to ``out_dir/<name>/`` (checkpoints in its ``checkpoints/``).
       name: the run's directory name (default: ``config.algorithm``; a registered variant of
         :mod:`uavjax.algorithms` or a study's method uses its own name).
@@ -170,6 +174,10 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
         the outputs go to ``out_dir/<name>/<run id>/seed_<i>/``, each policy saved with its point's
         config. A checkpoint records the grid: resuming with another is a ConfigMismatchError.
         :func:`uavjax.grid_report.run_grid` adds the ranked table and the plot.
+      process: this process's place in a run shared by several (:class:`uavjax.processes.ProcessShare`
+        or ``(index, count)``; every process makes the same call with its own index): it trains its
+        contiguous share of ``seeds``, writes their outputs where one process would and keeps its
+        checkpoints in ``checkpoints/process_<index>_of_<count>/``; the result holds that share.
 
     Raises:
       ConfigMismatchError: the directory holds another run (and ``overwrite`` is off).
@@ -185,14 +193,16 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                                                 and checkpoint_interval >= 0):
         raise ValueError(f"checkpoint_interval = {checkpoint_interval!r} is invalid: allowed a number "
                          ">= 0 or None")
-    seeds = normalise_seeds(seeds)
+    if process is not None and not isinstance(process, ProcessShare):
+        process = ProcessShare(*process)
+    seeds = process_seeds(seeds, process)  # all of them, or this process's share
     grid = as_grid(grid)
     run_hp = None if grid is None else grid.run_hyperparams(config, len(seeds))  # validates the points
     grid_json = None if grid is None else grid.to_json()
     expert = _prepare_expert(config, expert)
     expert_sha = expert_digest(expert) if config.uses_bc else None
     run_dir = check_output_dir(Path(out_dir) / (name or config.algorithm))
-    ckpt_dir = run_dir / "checkpoints"
+    ckpt_dir = checkpoint_dir(run_dir, process)
     S = len(seeds) * (1 if grid is None else len(grid))  # the run axis: points × seeds
     run_seeds = [s for _ in range(S // len(seeds)) for s in seeds]
     labels = None if grid is None else [f"{rid} seed {s}" for rid in grid.run_ids for s in seeds]
@@ -239,7 +249,10 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
             start_chunk = 0
             resumed_from = None
 
-        bar = _progress_bar(config, S, start_chunk, progress, run_dir.name, "seeds" if grid is None else "runs")
+        label = run_dir.name
+        if process is not None and process.count > 1:
+            label += f" [process {process.index}/{process.count}]"
+        bar = _progress_bar(config, S, start_chunk, progress, label, "seeds" if grid is None else "runs")
         if start_chunk:
             _set_postfix(bar, config, logs, start_chunk)
         chunk = start_chunk
