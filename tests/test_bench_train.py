@@ -22,3 +22,31 @@ def test_bench_chunks_tiny_td3_rates_positive_and_finite():
     for name in ("compile_s", "chunk_s", "collect_s", "critic_ups", "actor_ups", "env_sps",
                  "total_critic_ups", "total_env_sps"):
         assert math.isfinite(result[name]) and result[name] > 0, (name, result[name])
+
+
+def test_update_flops_count_the_batch_and_the_dense_layers():
+    """XLA's FLOP count of one update scales with the batch, and a critic update holds at least the
+    dense layers' multiply-adds counted by hand: the twin critics' forward and two backward matmuls,
+    and the target actor's and twin target critics' forward."""
+    from experiments.bench.flops import update_flops
+    from uavjax.config import TrainConfig
+
+    def counts(batch):
+        return update_flops(TrainConfig(algorithm="td3", batch_size=batch, bc_batch_size=batch, actor_hidden=(16,),
+                                        critic_hidden=(16,), recipe="paper"))
+
+    small, large = counts(32), counts(64)
+    for kind in ("critic", "actor", "bc"):
+        assert 1.9 < large[kind] / small[kind] < 2.1, kind
+    from uavjax.envs.dynamics import ACTION_SIZE
+    from uavjax.networks import frame_features
+    import jax.numpy as jnp
+
+    f, a, b = frame_features(jnp.zeros((1, 1, 15)), 0.1).shape[-1], ACTION_SIZE, 64
+    critic_forward = 2 * b * ((f + a) * 16 + 16)                  # 2 FLOPs per multiply-add
+    # backward: both matmuls of the output layer, only the weight gradient of the input layer
+    critic_backward = 2 * b * ((f + a) * 16 + 2 * 16)
+    target_actor = 2 * b * (f * 16 + 16 * a)
+    hand = 2 * (critic_forward + critic_backward) + target_actor + 2 * critic_forward
+    assert hand <= large["critic"] <= 1.5 * hand
+    assert large["per_critic_update"] == large["critic"] + large["actor"] / 2

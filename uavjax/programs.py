@@ -19,6 +19,21 @@ from uavjax.io import to_jsonable
 from uavjax.trainer import make_train
 
 
+def seed_sharding(num_seeds: int) -> jax.sharding.NamedSharding | None:
+    """The seed axis split over the local devices, or ``None`` (one device).
+
+    The seeds are independent: with several local devices (on a CPU, XLA's
+    --xla_force_host_platform_device_count, which the command lines set to the core count) each takes
+    an equal share of them, and XLA partitions the vmapped program with no communication. The share
+    must be equal, so the largest divisor of ``num_seeds`` not above the device count is used."""
+    devices = jax.local_devices()
+    d = max(n for n in range(1, min(len(devices), num_seeds) + 1) if num_seeds % n == 0)
+    if d == 1:
+        return None
+    mesh = jax.sharding.Mesh(np.array(devices[:d]), ("seeds",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+
+
 @dataclasses.dataclass
 class _Programs:
     """The compiled programs of one (config, number of seeds, expert shapes); compiled on first need."""
@@ -36,14 +51,7 @@ class _Programs:
     sharding: Any = None
 
     def __post_init__(self):
-        # The seeds are independent: with several local devices (on a CPU, XLA's
-        # --xla_force_host_platform_device_count, which the command lines set to the core count) each
-        # takes an equal share of them, and XLA partitions the vmapped program with no communication.
-        devices = jax.local_devices()
-        d = max(n for n in range(1, min(len(devices), self.num_seeds) + 1) if self.num_seeds % n == 0)
-        if d > 1:
-            mesh = jax.sharding.Mesh(np.array(devices[:d]), ("seeds",))
-            self.sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+        self.sharding = seed_sharding(self.num_seeds)
 
     @property
     def num_devices(self) -> int:

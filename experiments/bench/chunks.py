@@ -97,6 +97,24 @@ class InitialStates:
         return jax.tree.map(lambda *xs: jnp.asarray(np.stack(xs)), *states)
 
 
+def _placed(state):
+    """``(state, jit kwargs)``: the seeds' state split over the local devices as the runner splits it
+    (:func:`uavjax.programs.seed_sharding`; whole on one device otherwise), and the ``out_shardings``
+    that keep every output split the same way."""
+    import jax
+
+    from uavjax.programs import seed_sharding
+
+    sharding = seed_sharding(jax.tree.leaves(state)[0].shape[0])
+    if sharding is None:
+        return jax.block_until_ready(jax.device_put(state)), {}
+    return jax.block_until_ready(jax.device_put(state, sharding)), {"out_shardings": sharding}
+
+
+def _device_count(sharded: dict) -> int:
+    return len(sharded["out_shardings"].mesh.devices) if sharded else 1
+
+
 def executed_counts(round_logs) -> dict[str, list[int]]:
     """Per seed, the critic and actor updates a chunk ran, as its ``RoundLog`` counted them
     (``[seeds, rounds]`` fields summed over the rounds)."""
@@ -112,11 +130,12 @@ class _ChunkProgram:
         import jax.numpy as jnp
 
         self.config, self.num_seeds = config, num_seeds
-        self.state = jax.block_until_ready(init(num_seeds))
+        self.state, sharded = _placed(init(num_seeds))
+        self.num_devices = _device_count(sharded)
         self._int = lambda c: jnp.asarray(c, jnp.int32)  # noqa: E731
         t0 = time.perf_counter()
-        self.compiled = (jax.jit(jax.vmap(trainer.run_chunk, in_axes=(0, None)), donate_argnums=0)
-                         .lower(self.state, self._int(0)).compile())
+        self.compiled = (jax.jit(jax.vmap(trainer.run_chunk, in_axes=(0, None)), donate_argnums=0,
+                                 **sharded).lower(self.state, self._int(0)).compile())
         self.compile_s = time.perf_counter() - t0
         self.next_chunk = 0
         self.times: list[float] = []
@@ -163,7 +182,7 @@ class _ChunkProgram:
         nonfinite = float(np.max(np.asarray(self.last_logs[0].nonfinite)))
         return {
             "algorithm": self.config.algorithm, "critic_input": self.config.critic_input,
-            "seeds": s, "compile_s": self.compile_s, "times": list(self.times),
+            "seeds": s, "devices": self.num_devices, "compile_s": self.compile_s, "times": list(self.times),
             "chunk_s": best, "chunk_s_median": median, **c, "executed": self.executed[-1],
             # per seed / all seeds together, from the best and the median chunk
             "critic_ups": c["critic_updates"] / best, "critic_ups_median": c["critic_updates"] / median,
@@ -223,9 +242,11 @@ class _PretrainProgram:
         import jax
 
         self.config, self.num_seeds = config, num_seeds
-        self.state = jax.block_until_ready(init(num_seeds))
+        self.state, sharded = _placed(init(num_seeds))
+        self.num_devices = _device_count(sharded)
         t0 = time.perf_counter()
-        self.compiled = jax.jit(jax.vmap(trainer.pretrain), donate_argnums=0).lower(self.state).compile()
+        self.compiled = (jax.jit(jax.vmap(trainer.pretrain), donate_argnums=0, **sharded)
+                         .lower(self.state).compile())
         self.compile_s = time.perf_counter() - t0
         self.times: list[float] = []
 
@@ -240,7 +261,8 @@ class _PretrainProgram:
 
     def result(self) -> dict:
         best, median, n = min(self.times), statistics.median(self.times), self.config.bc_steps
-        return {"algorithm": self.config.algorithm, "seeds": self.num_seeds, "compile_s": self.compile_s,
+        return {"algorithm": self.config.algorithm, "seeds": self.num_seeds, "devices": self.num_devices,
+                "compile_s": self.compile_s,
                 "bc_steps": n, "times": list(self.times), "call_s": best, "call_s_median": median,
                 "bc_ups": n / best, "bc_ups_median": n / median,
                 "total_bc_ups": self.num_seeds * n / best, "final_loss": self.final_loss}

@@ -1,9 +1,11 @@
 """Training throughput: compile time, gradient updates/s and env-steps/s of the compiled chunk.
 
-``python -m experiments.bench train [--algorithms td3 td3_lstm] [--seeds 1 4] [--chunks 3] [--quick]``
+``python -m experiments.bench train [--algorithms td3 td3_lstm] [--seeds 1 4] [--chunks 3] [--quick]
+[--devices 2] [--lstm-window 8]``
 
 Every algorithm runs at the default :class:`~uavjax.config.TrainConfig` sizes (32 envs, 200-step
-episodes, batch 256, 1 update per lockstep step, 64-64 networks, LSTM 32 over k = 8) with two changes
+episodes, batch 256, 1 update per lockstep step, 64-64 networks, LSTM 32 over the config's window,
+k = 2 under the stable recipe, ``--lstm-window`` to change it) with two changes
 that only move the schedule, not the program's shapes: ``chunk_rounds`` (default 1) and a warm-up of
 ``ceil(batch_size / num_envs)`` steps with no actor freeze, so that in every timed chunk every
 lockstep step does one critic update and every ``policy_delay``-th update also updates the actor
@@ -22,6 +24,10 @@ and only acting, env steps, replay writes and the evaluation run. It fills the b
 timed chunk (index 1), and after each timed chunk it is timed again for the breakdown. Each cell reports
 the best timed chunk (the machine is shared: the best one is the least disturbed) and, in brackets, the
 median. A chunk's time includes its end-of-chunk evaluation rollout (one 200-step episode per seed).
+
+``--devices N`` splits each seed count over N XLA CPU devices the way the runner does; the last
+tables give the updates' achieved GFLOP/s (XLA's FLOP count of one update × the measured rate) beside
+the f32 matmul rate measured in the same process (:mod:`experiments.bench.flops`).
 
 BC agents also report Phase-1 behaviour cloning (``pretrain``) on a small expert dataset collected from
 the observation-only PD controller (DAgger-style, execution noise 0.5).
@@ -95,10 +101,24 @@ class Options:
     (default 1.5; --quick 0: no repeats)"""
     quick: bool = False
     """fewer and shorter repetitions"""
+    devices: int = 1
+    """XLA CPU devices the seeds are split over, as the runner splits them (a seed count that does
+    not divide runs on the largest divisor); run once per device count to compare them"""
+    lstm_window: Optional[int] = None
+    """window k of the LSTM agents (default: the config's, 2 under the stable recipe; the paper's is 8)"""
+    flops: bool = True
+    """count each update's FLOPs (XLA cost analysis) and time an f32 matmul: achieved GFLOP/s"""
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.cli import run_main
+    from experiments.cli import FAST_COMPILE, default_xla_flags, host_devices_flag, run_main
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # Before jax starts: the device count (default 1 here, the benchmark's reference) and the
+    # training commands' compile flag, so that the programs timed are the ones they run.
+    devices = host_devices_flag(argv) if any(a.startswith("--devices") for a in argv) else \
+        "--xla_force_host_platform_device_count=1"
+    default_xla_flags(FAST_COMPILE, devices)
 
     return run_main(Options, argv, run, prog="python -m experiments.bench train", description=__doc__)
 
@@ -120,12 +140,18 @@ def run(args: Options) -> int:
           f"jax {jax.__version__} on {jax.devices()[0].platform}")
     print(f"\nDefault sizes: {cfg0.num_envs} envs × {cfg0.env.episode_steps}-step episodes, batch "
           f"{cfg0.batch_size}, {cfg0.updates_per_step} update/step, actor {cfg0.actor_hidden}, critic "
-          f"{cfg0.critic_hidden}, LSTM {cfg0.lstm_size} over k = {bench_config('td3_lstm').window}, "
+          f"{cfg0.critic_hidden}, LSTM {cfg0.lstm_size} over k = "
+          f"{args.lstm_window or bench_config('td3_lstm').window}, "
           f"policy_delay {cfg0.policy_delay} (DDPG 1). Chunk = {cfg0.rounds_per_chunk} round(s) = "
           f"{cfg0.rounds_per_chunk * cfg0.env.episode_steps} lockstep steps; updates from step {cfg0.warmup_steps}, no actor "
           f"freeze; warm-up = one collection-only chunk, then {timed} round-robin passes over all "
           f"variants (a chunk shorter than {args.min_pass_s:g} s repeats within a pass after the first); "
           f"best [median] chunk.")
+    from experiments.cli import check_devices
+
+    check_devices(args.devices)
+    print(f"\nDevices: {jax.local_device_count()} XLA {jax.devices()[0].platform} device(s); each "
+          "seed count is split over the largest number of them that divides it.")
     print(f"\nLoad at start: `{load_line()}`")
 
     # Compile everything first (one program at a time, so each compile time is its own), then warm
@@ -134,11 +160,13 @@ def run(args: Options) -> int:
     from uavjax.trainer import make_train
 
     groups: dict[str, list[_ChunkProgram]] = {}
+    configs: dict[str, Any] = {}
     init_compile: dict[str, float] = {}
     pretrains: list[_PretrainProgram] = []
     experts_cache: dict[bool, Any] = {}
     for algorithm in args.algorithms:
-        config = bench_config(algorithm, rounds, bc_steps=bc_steps)
+        lstm = {"window": args.lstm_window} if args.lstm_window and "lstm" in algorithm else {}
+        config = bench_config(algorithm, rounds, bc_steps=bc_steps, **lstm)
         if config.uses_bc not in experts_cache:
             experts_cache[config.uses_bc] = expert_for(config, args.expert_episodes)
         expert = experts_cache[config.uses_bc]
@@ -146,6 +174,7 @@ def run(args: Options) -> int:
         if algorithm == "td3_lstm" and args.critic_input:
             variants["td3_lstm/actor_features"] = config.replace(critic_input="actor_features")
         for name, cfg in variants.items():
+            configs[name] = cfg
             trainer = make_train(cfg)
             init = InitialStates(trainer, expert)
             init_compile[name] = init.compile_s
@@ -198,12 +227,12 @@ def run(args: Options) -> int:
     print(_table(header, rows))
 
     print("\n## Update and env-step rates (critic updates; the actor updates every policy_delay-th)\n")
-    header = ["algorithm", "seeds", "critic upd/s per seed", "critic upd/s total",
+    header = ["algorithm", "seeds", "devices", "critic upd/s per seed", "critic upd/s total",
               "actor upd/s per seed", "env-steps/s per seed", "env-steps/s total"]
     rows = []
     for name, rs in chunk_results.items():
         for r in rs:
-            rows.append([_label(r), str(r["seeds"]),
+            rows.append([_label(r), str(r["seeds"]), str(r["devices"]),
                          f"{_f(r['critic_ups'])} [{_f(r['critic_ups_median'])}]",
                          _f(r["total_critic_ups"]), _f(r["actor_ups"]),
                          f"{_f(r['env_sps'])} [{_f(r['env_sps_median'])}]", _f(r["total_env_sps"])])
@@ -260,6 +289,9 @@ def run(args: Options) -> int:
                 for r in pretrain_results]
         print(_table(["algorithm", "seeds", "compile (s)", "BC upd/s per seed", "BC upd/s total"], rows))
 
+    if args.flops:
+        _flops_tables(chunk_results, pretrain_results, configs)
+
     bad = [n for n, rs in chunk_results.items() for r in rs if r["nonfinite"]]
     if bad:
         print(f"\nNote: non-finite values flagged in the last chunk of {bad} (rates are still valid).")
@@ -272,6 +304,42 @@ def run(args: Options) -> int:
     print("-->")
     print(f"\nLoad at end: `{load_line()}`; total {time.perf_counter() - start:.0f} s.")
     return 0
+
+
+def _flops_tables(chunk_results: dict, pretrain_results: list, configs: dict) -> None:
+    """Achieved GFLOP/s of the updates beside the measured f32 matmul rate of this process."""
+    from experiments.bench.flops import matmul_peak, update_flops
+
+    peak = matmul_peak()
+    counts = {name: update_flops(cfg) for name, cfg in configs.items()}
+    print(f"\n## Arithmetic: achieved GFLOP/s of the updates\n\nf32 matmul {peak['n']}×{peak['n']}, "
+          f"best of 20: {peak['one_device']:.1f} GFLOP/s on one device, {peak['all_devices']:.1f} on "
+          f"all {peak['devices']} side by side. FLOPs per update from XLA's cost analysis of one "
+          "compiled update (critic update + its share of actor updates); achieved = that × critic "
+          "updates/s of all seeds (the best chunk, acting and env steps left out: a few % of the "
+          "FLOPs).\n")
+    rows = []
+    for name, rs in chunk_results.items():
+        c = counts[name]
+        for r in rs:
+            achieved = c["per_critic_update"] * r["total_critic_ups"] / 1e9
+            ceiling = peak["all_devices"] if r["devices"] > 1 else peak["one_device"]
+            rows.append([_label(r), str(r["seeds"]), str(r["devices"]), _f(c["critic"] / 1e6, 1),
+                         _f(c["actor"] / 1e6, 1), _f(achieved, 1), f"{100 * achieved / ceiling:.0f}%"])
+    print(_table(["algorithm", "seeds", "devices", "critic update (MFLOP)", "actor update (MFLOP)",
+                  "achieved GFLOP/s", "of the matmul rate"], rows))
+    if pretrain_results:
+        rows = []
+        for r in pretrain_results:
+            name = r["algorithm"]
+            bc = counts[name]["bc"]
+            achieved = bc * r["total_bc_ups"] / 1e9
+            ceiling = peak["all_devices"] if r["devices"] > 1 else peak["one_device"]
+            rows.append([name, str(r["seeds"]), str(r["devices"]), _f(bc / 1e6, 1), _f(achieved, 1),
+                         f"{100 * achieved / ceiling:.0f}%"])
+        print()
+        print(_table(["BC", "seeds", "devices", "BC update (MFLOP)", "achieved GFLOP/s",
+                      "of the matmul rate"], rows))
 
 
 if __name__ == "__main__":
