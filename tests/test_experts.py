@@ -109,3 +109,37 @@ def test_sample_demonstrations_windows_repeat_the_first_observation(window):
     # Uniform over the 18 (episode, step) cells: 540 draws, 30 expected in each.
     counts = np.bincount(episode * n + step, minlength=m * n)
     assert counts.min() > 12 and counts.max() < 50, counts
+
+
+def test_the_ablation_takes_a_trained_policy_as_its_expert(tmp_path):
+    """``--experts DIR/<algorithm>/seed_<i>``: a saved policy is an expert of the ablation, under its
+    own directory name, its data tied to the policy's bytes; an unknown name is still refused."""
+    import jax
+    import numpy as np
+
+    from experiments.studies import ablation
+    from uavjax.agents.td3 import make_agent
+    from uavjax.config import TrainConfig
+    from uavjax.errors import UsageError
+    from uavjax.policy import load_policy, save_policy
+
+    config = TrainConfig(algorithm="td3", actor_hidden=(8,), critic_hidden=(8,), recipe="paper",
+                         actor_init_scale=1.0)
+    params = make_agent(config).init(jax.random.PRNGKey(0)).actor
+    seed_dir = tmp_path / "runs" / "td3" / "seed_3"
+    save_policy(seed_dir / "policy", config, params, metadata={"seed": 3})
+    name = str(seed_dir)
+    assert ablation.is_policy_expert(name) and not ablation.is_policy_expert("pd")
+    assert ablation.expert_dir(name) == ablation.expert_dir(name + "/policy") == "policy_td3_seed_3"
+    assert ablation.expert_dir("pd_weak") == "pd_weak"
+    label, init, apply = ablation.expert_source(name, EnvConfig(dt=0.05))
+    assert label == "policy_td3_seed_3"
+    # the expert acts as the loaded policy does
+    policy = load_policy(name)
+    obs = np.linspace(-1, 1, 15).astype(np.float32)
+    action, _ = jax.jit(apply)(init(obs), obs)
+    np.testing.assert_allclose(np.asarray(action), policy.act(policy.reset(obs), obs)[0], rtol=1e-6)
+    identity = ablation._expert_identity(name)
+    assert identity["source"] == "policy td3" and len(identity["policy_sha256"]) == 64
+    with pytest.raises(UsageError, match="unknown"):
+        ablation.run(ablation.Args(experts=("no_such_expert",)), tmp_path / "out")

@@ -1,7 +1,8 @@
 """Does the online phase improve on its expert? An ablation of the BC agents' online phase.
 
 For each expert (:data:`EXPERTS`: the observation-only PD with its deadbeat gains, the plain linear
-PD, the weak PD), trains TD3-LSTM-BC on 4 seeds several ways (:data:`METHODS`; by default behaviour
+PD, the weak PD; or a trained policy's directory ``DIR/<algorithm>/seed_<i>``, the paper's protocol,
+whose outputs go to ``OUT/policy_<algorithm>_seed_<i>/``), trains TD3-LSTM-BC on 4 seeds several ways (:data:`METHODS`; by default behaviour
 cloning only, the paper recipe's TD3+BC online phase, plain TD3 after BC (the paper's Algorithm 1) on
 the stable learner, and the Q-filtered online phase, this project's default) and evaluates every
 policy deterministically on the spiral (SPEC §4), under the paper's action noise (σ = 0.5, 8 noise
@@ -10,6 +11,7 @@ share of the expert-to-limit gap each row closes.
 
     python -m experiments.studies.ablation [--algorithm td3_lstm_bc] [--seeds 4] [--episodes 5600]
     python -m experiments.studies.ablation --algorithm td3_bc --experts pd --methods bc_only bc_td3 bc_qfilter
+    python -m experiments.studies.ablation --experts pd_linear runs/td3/td3/seed_3
 
 Every method trains through :func:`uavjax.runner.run_training` into ``OUT/<expert>/<method>/``
 (checkpoints, resume, the non-finite stop; ``bc_only`` stops after behaviour cloning, its checkpoint
@@ -95,7 +97,8 @@ class Args:
     episodes: Optional[int] = None
     """online episodes per seed (default: TrainConfig's for the algorithm)"""
     experts: tuple[str, ...] = ("pd", "pd_linear", "pd_weak")
-    """experts cloned (pd: the deadbeat PD; pd_linear: the plain linear PD; pd_weak: the weak PD)"""
+    """experts cloned (pd: the deadbeat PD; pd_linear: the plain linear PD; pd_weak: the weak PD; or
+    a trained policy's directory DIR/<algorithm>/seed_<i>, as the paper's protocol clones)"""
     methods: tuple[str, ...] = ("bc_only", "bc_td3bc", "bc_td3_stable", "bc_qfilter")
     """online phases compared (see METHODS)"""
     num_envs: Optional[int] = None
@@ -149,9 +152,41 @@ def conditions(noise_episodes: int):
             for name, overrides in CONDITIONS.items()}
 
 
+def is_policy_expert(name: str) -> bool:
+    """``name`` is a trained policy's directory (``DIR/<algorithm>/seed_<i>``), not a controller."""
+    return name not in EXPERTS and Path(name).is_dir()
+
+
+def expert_dir(name: str) -> str:
+    """The expert's directory name under OUT: the controller's name, or ``policy_<algorithm>_<seed dir>``."""
+    if not is_policy_expert(name):
+        return name
+    path = Path(name).resolve()
+    path = path.parent if path.name == "policy" else path
+    return f"policy_{path.parent.name}_{path.name}"
+
+
 def expert_source(name: str, env_config: EnvConfig):
-    """The expert ``name`` built for ``env_config``'s dt (``(name, init, apply)``)."""
+    """The expert ``name`` built for ``env_config``'s dt (``(name, init, apply)``); a trained policy
+    acts the same at every dt."""
+    if is_policy_expert(name):
+        from uavjax.policy import load_policy
+
+        return (expert_dir(name), *load_policy(name).functional())
     return _experts.controller_expert(name, env_config)
+
+
+def _expert_identity(name: str) -> dict:
+    """What the saved expert data must match besides the sizes: the controller, or the policy's bytes."""
+    if not is_policy_expert(name):
+        return {"source": name}
+    import json
+
+    from uavjax.policy import META_FILE, load_policy
+
+    policy = load_policy(name)
+    return {"source": f"policy {policy.config.algorithm}",
+            "policy_sha256": json.loads((policy.path / META_FILE).read_text())["params_sha256"]}
 
 
 def _mae(metrics: dict) -> float:
@@ -182,7 +217,7 @@ def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, 
     from uavjax.runner import run_training
 
     for flag, given, known in (("--methods", args.methods, METHODS), ("--experts", args.experts, EXPERTS)):
-        unknown = [m for m in given if m not in known]
+        unknown = [m for m in given if m not in known and not (flag == "--experts" and is_policy_expert(m))]
         if unknown:
             raise UsageError(f"{flag}: unknown {unknown}; known: {list(known)}")
     out = Path(out)
@@ -194,15 +229,15 @@ def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, 
         log(f"== expert {expert_name}: {results[expert_name]['expert']}, as cloned: "
             f"{results[expert_name]['expert_as_cloned']}")
         dataset, _ = experts.load_or_build(
-            out / expert_name / "expert.npz", {"source": expert_name, "env": base.env.to_dict(),
-                                               "num_episodes": args.expert_episodes},
+            out / expert_dir(expert_name) / "expert.npz",
+            {**_expert_identity(expert_name), "env": base.env.to_dict(), "num_episodes": args.expert_episodes},
             lambda: experts.build(base.env, [expert_source(expert_name, base.env)], args.expert_episodes),
             reuse=resume)
         for method in args.methods:
             t0 = time.time()
             config = train_config(args, method)
-            result = run_training(config, args.seeds, out / expert_name, expert=dataset, name=method,
-                                  resume=resume, overwrite=overwrite, checkpoint_every=None,
+            result = run_training(config, args.seeds, out / expert_dir(expert_name), expert=dataset,
+                                  name=method, resume=resume, overwrite=overwrite, checkpoint_every=None,
                                   checkpoint_interval=30.0,
                                   stop_after_chunks=0 if method == "bc_only" else None)
             actors = jax.tree.map(np.asarray, result.state.agent.actor)
