@@ -206,7 +206,7 @@ def test_a_recipe_is_not_replaced_on_a_built_config():
     from experiments.studies import ablation
 
     c = TrainConfig(algorithm="td3_lstm_bc")
-    with pytest.raises(ConfigError, match="replace\\(recipe='paper'\\).*build TrainConfig"):
+    with pytest.raises(ConfigError, match="replace\\(recipe='paper'\\).*under_recipe"):
         c.replace(recipe="paper")
     assert c.replace(recipe="stable") == c
     paper = ablation.train_config(ablation.Args(), "bc_td3bc")
@@ -215,3 +215,20 @@ def test_a_recipe_is_not_replaced_on_a_built_config():
     stable = ablation.train_config(ablation.Args(), "bc_qfilter")
     assert (stable.recipe, stable.window, stable.tau, stable.bc_regularisation) == (
         "stable", 2, RECIPES["stable"]["tau"], "qfilter")
+
+
+def test_under_recipe_re_resolves_what_the_recipe_governs_and_keeps_the_rest():
+    """``under_recipe`` gives the config built whole under the other recipe, with the task, the
+    algorithm and the sizes kept, and a governed field kept only when asked for."""
+    from uavjax.envs.uav_env import EnvConfig
+
+    sizes = dict(algorithm="td3_lstm_bc", batch_size=64, actor_hidden=(32,), episodes=640,
+                 env=EnvConfig(dt=0.05))
+    stable = TrainConfig(**sizes)
+    assert stable.under_recipe("paper") == TrainConfig(recipe="paper", **sizes)
+    assert stable.under_recipe("paper").under_recipe("stable") == stable
+    kept = stable.under_recipe("paper", window=2, tau=0.01)
+    assert kept == TrainConfig(recipe="paper", window=2, tau=0.01, **sizes)
+    assert (kept.window, kept.tau, kept.bc_regularisation) == (2, 0.01, "td3bc")
+    with pytest.raises(ConfigError, match="recipe"):
+        stable.under_recipe("fast")

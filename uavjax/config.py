@@ -345,9 +345,22 @@ class TrainConfig:
         check_known_fields("TrainConfig", TrainConfig, overrides)
         if "recipe" in overrides and overrides["recipe"] != self.recipe:
             raise ConfigError(f"TrainConfig.replace(recipe={overrides['recipe']!r}) on a config built "
-                              f"under recipe {self.recipe!r} would keep that recipe's values; build "
+                              f"under recipe {self.recipe!r} would keep that recipe's values; use "
+                              f"config.under_recipe({overrides['recipe']!r}) or build "
                               f"TrainConfig(recipe={overrides['recipe']!r}, ...) instead")
         return dataclasses.replace(self, **overrides)
+
+    def under_recipe(self, recipe: str, **keep: Any) -> "TrainConfig":
+        """This config's task, algorithm and sizes under ``recipe``: every field the recipe governs
+        (its :data:`RECIPES` entry, and the two it implies, ``window`` and ``bc_regularisation``)
+        takes the new recipe's value, except those given in ``keep``."""
+        if recipe not in RECIPES:
+            raise ConfigError(f"TrainConfig.recipe = {recipe!r} is invalid: allowed one of {tuple(RECIPES)}")
+        d = self.to_dict()
+        for name in (*RECIPES[recipe], "window", "bc_regularisation"):
+            d[name] = keep.pop(name, None)
+        d.update(keep, recipe=recipe)
+        return TrainConfig.from_dict(d)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -125,15 +125,12 @@ def row_config(args: Args, row: str):
 
 
 def _fresh(base, recipe: str, keep: dict):
-    """``base``'s task and sizes under another recipe (its recipe-set fields re-resolved)."""
-    from uavjax.config import RECIPES, TrainConfig
+    """``base``'s task and sizes under another recipe (its recipe-set fields re-resolved), but for the
+    recipe-governed fields in ``keep``."""
+    from uavjax.config import RECIPES
 
-    d = base.to_dict()
-    # The recipe's own fields and the two it implies (the LSTM window, the BC agents' online loss).
-    for name in (*RECIPES[recipe], "window", "bc_regularisation"):
-        d[name] = keep.get(name)
-    d["recipe"] = recipe
-    return TrainConfig.from_dict(d)
+    governed = (*RECIPES[recipe], "window", "bc_regularisation")
+    return base.under_recipe(recipe, **{k: v for k, v in keep.items() if k in governed})
 
 
 def describe(args: Args) -> str:
