@@ -80,3 +80,16 @@ def test_share_is_contiguous_and_complete():
 def test_bad_shares_are_refused(index, count, match):
     with pytest.raises(ValueError, match=match):
         ProcessShare(index, count)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--num-processes", "2", "--process-id", "2"], "--process-id = 2 is invalid: allowed an integer in [0, 1]"),
+    (["--num-processes", "0"], "--num-processes = 0 is invalid"),
+    (["--num-processes", "3", "--seeds", "2"], "--seeds = 2 cannot be shared by --num-processes = 3"),
+    (["--num-processes", "2", "--grid", "actor_lr=1e-4,3e-4"], "--grid with --num-processes > 1")])
+def test_the_command_line_refuses_a_bad_share(flags, message, tmp_path, capsys):
+    from experiments import train
+
+    assert train.main(["--algorithm", "td3", "--out", str(tmp_path / "x"), *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err, err
