@@ -5,8 +5,8 @@ The pipeline of the paper's Section 4.3, one stage after the other, each printed
 1. train DDPG, TD3 and TD3-LSTM (:func:`uavjax.runner.run_training`, all seeds in one program,
    with a progress bar per training);
 2. build the expert dataset (``DIR/expert/expert.npz``, with its metadata): ``--expert trained`` rolls
-   out the trained TD3 and TD3-LSTM policies (the best seed of each by its training-task position MAE,
-   or all seeds with ``--expert-policies all``), ``--expert pd`` the observation-only PD controller
+   out the best trained policy of TD3 and TD3-LSTM (by its training-task position MAE; the best seed
+   of each, mixed, with ``--expert-policies best``, all seeds with ``all``), ``--expert pd`` the observation-only PD controller
    (``pd_linear``, ``pd_weak``: the weaker PDs of :data:`uavjax.experts.CONTROLLER_EXPERTS`),
    ``--expert PATH`` loads a dataset saved by :func:`uavjax.experts.save`. Collection is DAgger-style
    (executed actions carry Gaussian noise of std ``--expert-noise``, labels are the expert's clean
@@ -84,9 +84,9 @@ class Options:
     """BC expert: 'pd' (observation-only PD controller), 'pd_linear', 'pd_weak' (weaker PDs that
     leave room), 'trained' (the trained TD3 and TD3-LSTM policies; trains them if needed) or the
     path of a saved dataset (default: the preset's: quick/smoke pd, paper trained)"""
-    expert_policies: Literal["best", "all"] = "best"
-    """--expert trained: the best seed of each of TD3/TD3-LSTM (by training-task position MAE) or all
-    their seeds"""
+    expert_policies: Literal["best_one", "best", "all"] = "best_one"
+    """--expert trained: the one best policy of TD3 and TD3-LSTM (by training-task position MAE), the
+    best seed of each (their actions mixed in one dataset) or all their seeds"""
     expert_episodes: Optional[int] = None
     """expert episodes collected (half from rest, half from random starts)"""
     expert_noise: Optional[float] = None

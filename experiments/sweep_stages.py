@@ -85,15 +85,19 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
 
 
 def _expert_policies(plan: Plan, markers: dict[str, dict], which: str) -> list[tuple[str, int]]:
-    out = []
-    for alg in EXPERT_SOURCES:
-        maes = markers[alg]["train_task_position_mae"]
-        if which == "all":
-            out += [(alg, s) for s in plan.seeds]
-        else:
-            best = min(range(len(maes)), key=lambda i: maes[i])
-            out.append((alg, plan.seeds[best]))
-    return out
+    """The ``(algorithm, seed)`` policies collected for ``--expert trained``: ``best_one``, the single
+    best of every source's seeds (cloning one policy: two policies' actions on the same states average
+    into a clone worse than either, 0.050-0.066 from a TD3 and a TD3-LSTM at 0.043, docs/learning.md);
+    ``best``, each source's best seed; ``all``, every seed of every source."""
+    scored = [(markers[alg]["train_task_position_mae"][i], alg, s)
+              for alg in EXPERT_SOURCES for i, s in enumerate(plan.seeds)]
+    if which == "all":
+        return [(alg, s) for _, alg, s in scored]
+    if which == "best_one":
+        _, alg, s = min(scored)
+        return [(alg, s)]
+    return [(alg, s) for alg in EXPERT_SOURCES
+            for _, _, s in [min(x for x in scored if x[1] == alg)]]
 
 
 def expert_stage(plan: Plan, markers: dict[str, dict], resume: bool, stages: Stages):

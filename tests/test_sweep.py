@@ -386,3 +386,21 @@ def test_cli_help_and_bad_arguments(capsys):
         evaluate.main(["--help"])
     out = capsys.readouterr().out
     assert e.value.code == 0 and "--action-noise-std" in out and "--trajectory" in out
+
+
+def test_trained_expert_policies_best_one_best_all():
+    """``--expert-policies``: the one best policy of TD3 and TD3-LSTM (the default), the best of
+    each, or every seed, by training-task position MAE."""
+    from experiments.sweep import Options
+    from experiments.sweep_plan import make_plan
+    from experiments.sweep_stages import _expert_policies
+
+    plan = make_plan(Options(preset="quick", expert="trained"))
+    assert plan.expert["policies"] == "best_one" and plan.seeds == (0, 1, 2, 3)
+    markers = {"td3": {"train_task_position_mae": [0.044, 0.043, 0.047, 0.0427]},
+               "td3_lstm": {"train_task_position_mae": [0.051, 0.049, 0.054, 0.073]}}
+    assert _expert_policies(plan, markers, "best_one") == [("td3", 3)]
+    assert _expert_policies(plan, markers, "best") == [("td3", 3), ("td3_lstm", 1)]
+    assert len(_expert_policies(plan, markers, "all")) == 8
+    markers["td3_lstm"]["train_task_position_mae"][2] = 0.041
+    assert _expert_policies(plan, markers, "best_one") == [("td3_lstm", 2)]
