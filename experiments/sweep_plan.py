@@ -64,10 +64,12 @@ PRESETS: dict[str, Preset] = {
                     "included); observation-only PD controller as the BC expert",
         # The from-scratch agents at their experiments.train defaults (the stable recipe converges
         # there); the BC agents start from a cloned PD expert, which the Q-filtered online phase
-        # keeps: TD3-LSTM-BC (4 seeds) ends at 0.0401-0.0404 after 3200 episodes (this preset, measured), so
-        # it gets a shorter run than its default; TD3-BC needs its default 4800 (0.0409-0.0414 at
-        # 2400, 0.0403-0.0409 at 4000, 0.0399-0.0405 at 4800).
-        episodes={"ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 4800, "td3_lstm_bc": 3200},
+        # keeps: TD3-LSTM-BC (4 seeds) ends at 0.0401-0.0404 after 3200 episodes (measured). From a
+        # trained TD3 expert (0.0427, --expert trained) it needs more to pass it: 0.0415-0.0423 at
+        # 3200, 0.0414-0.0418 at 4800, 0.0410-0.0414 at 5600; 4800 keeps the sweep under 10 minutes.
+        # TD3-BC needs its default 4800 (0.0409-0.0414 at 2400, 0.0403-0.0409 at 4000, 0.0399-0.0405
+        # at 4800).
+        episodes={"ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 4800, "td3_lstm_bc": 4800},
         expert="pd",
     ),
     # The paper: 1000 episodes x 4 seeds per algorithm, dt 0.1, 200 steps; 8 envs side by side
