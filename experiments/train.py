@@ -145,18 +145,15 @@ def make_policy_expert(policy_path: Path, config: TrainConfig, out: Path, episod
     """``out/expert_policy.npz``: the trained policy at ``policy_path`` (a ``DIR/<algorithm>/seed_<i>``
     of this command, or its ``policy/``) collected on the training task exactly as a controller
     expert is; reused while the policy's parameters and the settings are the same."""
-    import json
-
     from uavjax import experts
-    from uavjax.policy import META_FILE, PolicyError, load_policy
+    from uavjax.policy import PolicyError, load_policy
 
     try:
         policy = load_policy(policy_path)
     except PolicyError as e:
         raise UsageError(f"--expert {policy_path}: {e}") from None
-    params_sha = json.loads((policy.path / META_FILE).read_text())["params_sha256"]
     path = out / "expert_policy.npz"
-    wanted = {"source": f"policy {policy.config.algorithm}", "policy_sha256": params_sha,
+    wanted = {"source": f"policy {policy.config.algorithm}", "policy_sha256": policy.params_sha256,
               "seed": seed, "num_episodes": episodes, "execution_noise_std": noise,
               "env": config.env.replace(action_noise_std=0.0).to_dict()}
     dataset, _ = experts.load_or_build(path, wanted, lambda: experts.build(
@@ -167,9 +164,9 @@ def make_policy_expert(policy_path: Path, config: TrainConfig, out: Path, episod
 
 
 def prepare(options: Options):
-    """``(config, seeds, expert, grid)`` of the flags, checked before anything is compiled: the
-    config, the grid (every point's config), the counts, ``--out`` (writable, not holding another
-    run) and the expert data (collected here)."""
+    """``(config, seeds, expert, grid, process)`` of the flags, checked before anything is compiled:
+    the config, the grid (every point's config), the counts, this process's share of a run over
+    several, ``--out`` (writable, not holding another run) and the expert data (collected here)."""
     from uavjax.grid import Grid
     from uavjax.runner import check_output_dir, check_run_dir
 
@@ -216,7 +213,7 @@ def prepare(options: Options):
                              "DIR/<algorithm>/seed_<i>, or a dataset saved by uavjax.experts.save)")
     elif options.expert is not None:
         print(f"note: --expert is ignored: {config.algorithm} does not clone an expert", file=sys.stderr)
-    return config, seeds, expert, grid
+    return config, seeds, expert, grid, process
 
 
 def train(options: Options) -> int:
@@ -225,10 +222,9 @@ def train(options: Options) -> int:
 
     started = time.time()
     try:
-        config, seeds, expert, grid = prepare(options)
+        config, seeds, expert, grid, process = prepare(options)
     except OSError as e:  # an unusable --out (or a full disk) before anything ran: a bad argument
         raise UsageError(str(e)) from e
-    process = _process_share(options)
     kwargs = dict(expert=expert, resume=options.resume, progress=options.progress, process=process,
                   keep_checkpoints=options.keep_checkpoints, checkpoint_every=options.checkpoint_every,
                   checkpoint_interval=(options.checkpoint_seconds if options.checkpoint_every is None

@@ -232,6 +232,14 @@ class Policy:
         """The task the policy was trained on."""
         return self.config.env
 
+    @property
+    def params_sha256(self) -> str | None:
+        """The SHA-256 of the saved parameters' bytes (as recorded beside them; ``None`` for a policy
+        not loaded from disk): what identifies a saved policy for data collected with it."""
+        if self.path is None:
+            return None
+        return json.loads((self.path / META_FILE).read_text())["params_sha256"]
+
     def _obs(self, obs, name: str) -> np.ndarray:
         obs = np.asarray(obs, np.float32)
         if obs.ndim not in (1, 2) or obs.shape[-1] != OBSERVATION_SIZE:

@@ -26,6 +26,7 @@ runs such as the sweep's smoke preset (``experiments.sweep --studies ablation``)
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 import time
 from pathlib import Path
@@ -166,13 +167,19 @@ def expert_dir(name: str) -> str:
     return f"policy_{path.parent.name}_{path.name}"
 
 
+@functools.lru_cache(maxsize=None)
+def _policy(name: str):
+    """The trained policy at ``name``, loaded once (every condition and the collection use it)."""
+    from uavjax.policy import load_policy
+
+    return load_policy(name)
+
+
 def expert_source(name: str, env_config: EnvConfig):
     """The expert ``name`` built for ``env_config``'s dt (``(name, init, apply)``); a trained policy
     acts the same at every dt."""
     if is_policy_expert(name):
-        from uavjax.policy import load_policy
-
-        return (expert_dir(name), *load_policy(name).functional())
+        return _experts.from_policy(_policy(name), expert_dir(name))
     return _experts.controller_expert(name, env_config)
 
 
@@ -180,13 +187,8 @@ def _expert_identity(name: str) -> dict:
     """What the saved expert data must match besides the sizes: the controller, or the policy's bytes."""
     if not is_policy_expert(name):
         return {"source": name}
-    import json
-
-    from uavjax.policy import META_FILE, load_policy
-
-    policy = load_policy(name)
-    return {"source": f"policy {policy.config.algorithm}",
-            "policy_sha256": json.loads((policy.path / META_FILE).read_text())["params_sha256"]}
+    policy = _policy(name)
+    return {"source": f"policy {policy.config.algorithm}", "policy_sha256": policy.params_sha256}
 
 
 def _mae(metrics: dict) -> float:

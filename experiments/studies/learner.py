@@ -109,7 +109,7 @@ def row_config(args: Args, row: str):
         return base
     if row == "paper":
         keep = {k: getattr(args, k) for k in SIZE_FIELDS if getattr(args, k) is not None}
-        return _fresh(base, "paper", keep)
+        return base.under_recipe("paper", **keep)
     if row in ELEMENTS:
         overrides = {k: (base.exploration_noise if v == "exploration_noise" else v)
                      for k, v in ELEMENTS[row].items()}
@@ -122,15 +122,6 @@ def row_config(args: Args, row: str):
         fields["episodes"] = base.rounds * fields["num_envs"]
         return base.replace(**fields)
     raise UsageError(f"--rows: unknown row {row!r}; known: {list(ROWS)}")
-
-
-def _fresh(base, recipe: str, keep: dict):
-    """``base``'s task and sizes under another recipe (its recipe-set fields re-resolved), but for the
-    recipe-governed fields in ``keep``."""
-    from uavjax.config import RECIPES
-
-    governed = (*RECIPES[recipe], "window", "bc_regularisation")
-    return base.under_recipe(recipe, **{k: v for k, v in keep.items() if k in governed})
 
 
 def describe(args: Args) -> str:
