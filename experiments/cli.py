@@ -179,17 +179,19 @@ TRAJECTORY_PARAMS_HELP = ("overrides of the reference family's parameters as NAM
 
 
 def config_flags(cls: type, name: str, *, optional: bool = False, exclude: Sequence[str] = (),
-                 nested: dict[str, type] | None = None, suffix: str = "") -> type:
+                 nested: dict[str, type] | None = None, suffix: str = "",
+                 choices: dict[str, Sequence[str]] | None = None) -> type:
     """A plain dataclass ``name`` with the fields of the config dataclass ``cls`` for tyro to fill.
 
     Types and defaults are ``cls``'s (with ``optional``, every field is ``Optional`` with default
     ``None``: "not given"); the help of each flag is the field's entry in ``cls``'s ``Attributes``
     docstring block, its choices and ``suffix``. ``trajectory_params`` is given as ``NAME=VALUE``
     strings (:func:`parse_trajectory_params`); ``nested`` maps a field to the flag class that stands
-    for it (e.g. ``env`` → the EnvConfig flags); ``exclude`` leaves fields out.
+    for it (e.g. ``env`` → the EnvConfig flags); ``exclude`` leaves fields out; ``choices`` replaces
+    the listed choices of fields (default: those of the paper's configs).
     """
     hints = typing.get_type_hints(cls)
-    docs, choices = attribute_docs(cls), _choices()
+    docs, choices = attribute_docs(cls), (_choices() if choices is None else dict(choices))
     fields = []
     for f in dataclasses.fields(cls):
         if f.name in exclude:

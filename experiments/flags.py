@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from experiments.cli import config_flags
 from uavjax.config import TrainConfig
+from uavjax.envs.quadrotor_config import INITIAL_STATES as QUADROTOR_STARTS
+from uavjax.envs.quadrotor_config import REFERENCE_DISTRIBUTIONS, QuadrotorConfig
 from uavjax.envs.uav_env import EnvConfig
 
 EnvOptions = config_flags(EnvConfig, "EnvOptions")
@@ -17,4 +19,10 @@ TrainFlags = config_flags(TrainConfig, "TrainFlags", optional=True, exclude=("al
                           suffix=" (for every algorithm; not given: the preset's, else TrainConfig's default)")
 """Every TrainConfig field but the algorithm, its length and its task, optional (the sweep)."""
 
-__all__ = ["EnvFlags", "EnvOptions", "TrainFlags", "TrainOptions"]
+QuadrotorFlags = config_flags(
+    QuadrotorConfig, "QuadrotorFlags", optional=True,
+    suffix="(with --task quadrotor or quadrotor_randomized; not given: the preset's, see QuadrotorConfig)",
+    choices={"initial_state": QUADROTOR_STARTS, "reference_distribution": REFERENCE_DISTRIBUTIONS})
+"""Every QuadrotorConfig field, optional (``experiments.train --task quadrotor``)."""
+
+__all__ = ["EnvFlags", "EnvOptions", "QuadrotorFlags", "TrainFlags", "TrainOptions"]

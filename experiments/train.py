@@ -47,12 +47,12 @@ import dataclasses
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Literal, Optional
 
 import tyro
 
 from experiments.cli import check_devices, parse_trajectory_params, run_main
-from experiments.flags import TrainOptions
+from experiments.flags import EnvOptions, QuadrotorFlags, TrainOptions
 from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.errors import UsageError
@@ -71,14 +71,19 @@ class Options:
     """number of seeds, trained side by side in one program"""
     first_seed: int = 0
     """seeds are first_seed … first_seed + seeds - 1"""
+    task: Literal["paper", "quadrotor", "quadrotor_randomized"] = "paper"
+    """the task: the paper's UAV (its fields as --env.FIELD) or the rigid-body quadrotor, nominal or
+    with the randomised vehicle and force noise (its fields as --quadrotor.FIELD; docs/quadrotor.md)"""
     expert: Optional[str] = None
-    """expert data for td3_bc / td3_lstm_bc: a controller to collect them with ('pd', the
-    observation-only PD, the default; 'pd_linear'; 'pd_weak'), a trained policy's directory
+    """expert data for td3_bc / td3_lstm_bc: a controller to collect them with (paper task: 'pd', the
+    observation-only PD, the default; 'pd_linear'; 'pd_weak'; quadrotor: 'lee', Lee's controller with
+    the re-tuned gains, the default; 'lee_firmware'), a trained policy's directory
     (DIR/<algorithm>/seed_<i>), or the path of a saved dataset"""
     expert_episodes: int = 64
     """episodes collected by --expert pd (half from rest, half from random starts)"""
-    expert_noise: float = 0.5
-    """--expert pd: std of the Gaussian execution noise (m/s²); labels stay clean"""
+    expert_noise: Optional[float] = None
+    """--expert pd: std of the Gaussian execution noise (action units; default 0.5 m/s² on the
+    paper's task, 0.05 on the quadrotor's); labels stay clean"""
     expert_seed: int = 0
     """--expert pd: key of the collection"""
     resume: bool = True
@@ -113,15 +118,30 @@ class Options:
     wait_for_all: bool = True
     """with --num-processes: process 0 waits for every seed's outputs in --out and prints them all
     (--no-wait-for-all where the processes do not share --out)"""
+    quadrotor: QuadrotorFlags = dataclasses.field(default_factory=QuadrotorFlags)
     config: Annotated[TrainOptions, tyro.conf.arg(name="")] = dataclasses.field(default_factory=TrainOptions)
 
 
 def build_config(options: Options) -> TrainConfig:
     """The validated :class:`TrainConfig` of the parsed flags (``ConfigError``/``ValueError`` if invalid)."""
+    from experiments.cli import given
+
     fields = dataclasses.asdict(options.config)
     env = fields.pop("env")
-    env["trajectory_params"] = parse_trajectory_params(env["trajectory_params"])
-    return TrainConfig(env=EnvConfig(**env), **fields)
+    quad = given(options.quadrotor, "--quadrotor.")
+    if options.task == "paper":
+        if quad:
+            raise UsageError(f"--quadrotor.{sorted(quad)[0].replace('_', '-')} needs --task quadrotor "
+                             "(or quadrotor_randomized)")
+        env["trajectory_params"] = parse_trajectory_params(env["trajectory_params"])
+        return TrainConfig(env=EnvConfig(**env), **fields)
+    changed = sorted(k for k, v in env.items() if v != getattr(EnvOptions(), k))
+    if changed:
+        raise UsageError(f"--env.{changed[0].replace('_', '-')} sets the paper's task; with --task "
+                         f"{options.task} give --quadrotor.FIELD flags")
+    from uavjax.envs.quadrotor import QUADROTOR_PRESETS
+
+    return TrainConfig(env=QUADROTOR_PRESETS[options.task].replace(**quad), **fields)
 
 
 def make_controller_expert(name: str, config: TrainConfig, out: Path, episodes: int, noise: float,
@@ -130,13 +150,17 @@ def make_controller_expert(name: str, config: TrainConfig, out: Path, episodes: 
     on the training task (:func:`uavjax.experts.build`), reused if the same settings made it."""
     from uavjax import experts
 
+    from uavjax.envs.tasks import task_of
+
+    task = task_of(config.env)
+    noise = task.expert_noise if noise is None else noise
     path = out / (EXPERT_FILE if name == "pd" else f"expert_{name}.npz")
     source = "pd_controller(mode='observation')" if name == "pd" else name
     wanted = {"source": source, "seed": seed, "num_episodes": episodes,
-              "execution_noise_std": noise, "env": config.env.replace(action_noise_std=0.0).to_dict()}
+              "execution_noise_std": noise, "env": task.without_action_noise(config.env).to_dict()}
     dataset, _ = experts.load_or_build(path, wanted, lambda: experts.build(
         config.env, [experts.controller_expert(name, config.env)], episodes, execution_noise_std=noise,
-        seed=seed, description=experts.CONTROLLER_EXPERTS[name]))
+        seed=seed, description=experts.experts_for(config.env)[name]))
     return dataset, path
 
 
@@ -146,16 +170,22 @@ def make_policy_expert(policy_path: Path, config: TrainConfig, out: Path, episod
     of this command, or its ``policy/``) collected on the training task exactly as a controller
     expert is; reused while the policy's parameters and the settings are the same."""
     from uavjax import experts
+    from uavjax.envs.tasks import task_of
     from uavjax.policy import PolicyError, load_policy
 
     try:
         policy = load_policy(policy_path)
     except PolicyError as e:
         raise UsageError(f"--expert {policy_path}: {e}") from None
+    task = task_of(config.env)
+    if policy.config.task != task.name:
+        raise UsageError(f"--expert {policy_path}: a policy of the {policy.config.task} task cannot "
+                         f"collect data on the {task.name} task")
+    noise = task.expert_noise if noise is None else noise
     path = out / "expert_policy.npz"
     wanted = {"source": f"policy {policy.config.algorithm}", "policy_sha256": policy.params_sha256,
               "seed": seed, "num_episodes": episodes, "execution_noise_std": noise,
-              "env": config.env.replace(action_noise_std=0.0).to_dict()}
+              "env": task.without_action_noise(config.env).to_dict()}
     dataset, _ = experts.load_or_build(path, wanted, lambda: experts.build(
         config.env, [experts.from_policy(policy, f"{policy.config.algorithm} policy")], episodes,
         execution_noise_std=noise, seed=seed,
@@ -186,7 +216,7 @@ def prepare(options: Options):
     if not options.checkpoint_seconds >= 0:
         raise UsageError(f"--checkpoint-seconds = {options.checkpoint_seconds} is invalid: allowed a "
                          "number >= 0")
-    if not options.expert_noise >= 0:
+    if options.expert_noise is not None and not options.expert_noise >= 0:
         raise UsageError(f"--expert-noise = {options.expert_noise} is invalid: allowed a number >= 0")
     process = _process_share(options)
     check_output_dir(options.out)
@@ -197,9 +227,10 @@ def prepare(options: Options):
     if config.uses_bc:
         from uavjax import experts
 
-        spec = options.expert or "pd"
+        controllers = experts.experts_for(config.env)
+        spec = options.expert or next(iter(controllers))
         sizes = (config, options.out, options.expert_episodes, options.expert_noise, options.expert_seed)
-        if spec in experts.CONTROLLER_EXPERTS:
+        if spec in controllers:
             expert, path = make_controller_expert(spec, *sizes)
             print(f"expert: {expert.num_episodes} episodes of {spec} in {path}", file=sys.stderr)
         elif Path(spec).is_dir():
@@ -209,7 +240,7 @@ def prepare(options: Options):
             expert = experts.load(spec)
         else:
             raise UsageError(f"--expert {spec!r}: not a controller, directory or file (allowed: "
-                             f"{', '.join(experts.CONTROLLER_EXPERTS)}, a policy directory "
+                             f"{', '.join(controllers)}, a policy directory "
                              "DIR/<algorithm>/seed_<i>, or a dataset saved by uavjax.experts.save)")
     elif options.expert is not None:
         print(f"note: --expert is ignored: {config.algorithm} does not clone an expert", file=sys.stderr)

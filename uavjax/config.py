@@ -13,6 +13,7 @@ from typing import Any
 import jax.numpy as jnp
 from flax import struct
 
+from uavjax.envs.tasks import TASKS, task_named, task_of
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.errors import ConfigError
 from uavjax.validation import check_known_fields, fail, is_finite_number, is_integer, is_number
@@ -51,6 +52,18 @@ RECIPE_PER_ALGORITHM: dict[tuple[str, str], dict[str, Any]] = {
 # cloned PD (0.0406) to 0.0398-0.0403 and never above 0.044 on the way, from the cloned weak PD
 # (0.0701-0.0710) to 0.0405-0.0413; the paper recipe with TD3+BC stayed at its expert (0.0400-0.0406
 # from the PD, 0.065 from the weak PD).
+# Where a task's scales call for other values than the recipe's (keyed (recipe, task name)). The
+# quadrotor's actions are motor commands in ±1 (the paper's accelerations are in ±5) and its policy
+# runs at 100 Hz: noise scales are in its action units, gamma 0.99 looks ~1 s ahead as 0.95 does at
+# the paper's 10 Hz, and its episodes start where its env config says (no exploring starts).
+RECIPE_PER_TASK: dict[tuple[str, str], dict[str, Any]] = {
+    ("stable", "quadrotor"): dict(exploration_noise=0.2, exploration_noise_min=0.02, target_noise=0.05,
+                                  target_noise_clip=0.1, exploring_start_velocity=0.0),
+    ("paper", "quadrotor"): dict(exploration_noise=0.1, target_noise=0.04, target_noise_clip=0.1),
+}
+TASK_GAMMA: dict[str, float] = {"paper": 0.95, "quadrotor": 0.99}
+"""``gamma`` when it is not given, per task."""
+
 DEFAULT_RECIPES: dict[str, str] = {
     "ddpg": "stable", "td3": "stable", "td3_lstm": "stable", "td3_bc": "stable", "td3_lstm_bc": "stable",
 }
@@ -62,6 +75,11 @@ DEFAULT_RECIPES: dict[str, str] = {
 # (TD3-LSTM-BC from the weak PD: 0.0415-0.0423 at 3200, 0.0405-0.0413 at 5600).
 DEFAULT_EPISODES: dict[str, int] = {
     "ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 4800, "td3_lstm_bc": 5600,
+}
+# On the quadrotor an episode is 1000 steps (10 s at 100 Hz), five times the paper's: 32 envs x 96
+# rounds is ~10^5 lockstep steps (and updates) per seed.
+DEFAULT_EPISODES_PER_TASK: dict[str, dict[str, int]] = {
+    "quadrotor": {name: 3072 for name in ALGORITHMS},
 }
 
 
@@ -94,7 +112,9 @@ class TrainConfig:
       algorithm: one of ``ALGORITHMS``. ``ddpg``: one critic, no target smoothing, no policy delay.
         ``td3``: twin critics, clipped target-policy noise, policy delay. ``*_lstm*``: LSTM actor over
         the window. ``*_bc``: behaviour-cloning pre-training of the actor from an expert dataset.
-      env: the training environment.
+      env: the training environment: an :class:`~uavjax.envs.EnvConfig` (the paper's task) or a
+        :class:`~uavjax.envs.QuadrotorConfig` (:mod:`uavjax.envs.tasks`; sizes, action bound and
+        input scaling follow from it, and :data:`RECIPE_PER_TASK` adapts the recipe's noise scales).
       recipe: ``stable`` or ``paper`` (:data:`RECIPES`): the values of the fields left at ``None``
         below (``None``: :data:`DEFAULT_RECIPES`, ``stable`` for every algorithm).
       window: k, observations per actor input (``None``: 1 for MLP actors; for LSTM actors 8 under
@@ -148,7 +168,7 @@ class TrainConfig:
       exploration_noise_min: each env draws its exploration-noise std uniformly in
         ``[exploration_noise_min, exploration_noise]`` every round (equal: one constant std, the
         paper's). ``None``: the recipe's (``stable``: 0.1, at most ``exploration_noise``).
-      actor_lr … td3bc_alpha: the :class:`Hyperparams`.
+      actor_lr … td3bc_alpha: the :class:`Hyperparams` (``gamma`` not given: :data:`TASK_GAMMA`).
     """
 
     algorithm: str = "td3_lstm_bc"
@@ -183,7 +203,7 @@ class TrainConfig:
     actor_lr: float | None = None
     critic_lr: float = 1e-3
     bc_lr: float = 1e-3
-    gamma: float = 0.95
+    gamma: float | None = None
     tau: float | None = None
     exploration_noise: float | None = None
     exploration_noise_min: float | None = None
@@ -200,8 +220,13 @@ class TrainConfig:
             object.__setattr__(self, "recipe", DEFAULT_RECIPES[self.algorithm])
         if self.recipe not in RECIPES:
             fail(owner, "recipe", self.recipe, f"one of {tuple(RECIPES)}")
+        try:
+            task = task_of(self.env)
+        except ConfigError:
+            fail(owner, "env", self.env, f"an env config of a task ({', '.join(t.config_type.__name__ for t in TASKS.values())})")
         noise_min_given = self.exploration_noise_min is not None
-        recipe = {**RECIPES[self.recipe], **RECIPE_PER_ALGORITHM.get((self.recipe, self.algorithm), {})}
+        recipe = {**RECIPES[self.recipe], **RECIPE_PER_ALGORITHM.get((self.recipe, self.algorithm), {}),
+                  **RECIPE_PER_TASK.get((self.recipe, task.name), {})}
         for name, value in recipe.items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
@@ -210,10 +235,11 @@ class TrainConfig:
         elif not noise_min_given and is_number(self.exploration_noise):  # the recipe's, capped
             object.__setattr__(self, "exploration_noise_min",
                                min(self.exploration_noise_min, self.exploration_noise))
-        if not isinstance(self.env, EnvConfig):
-            fail(owner, "env", self.env, "an EnvConfig")
+        if self.gamma is None:
+            object.__setattr__(self, "gamma", TASK_GAMMA[task.name])
         if self.episodes is None:
-            object.__setattr__(self, "episodes", DEFAULT_EPISODES[self.algorithm])
+            object.__setattr__(self, "episodes", DEFAULT_EPISODES_PER_TASK.get(task.name, DEFAULT_EPISODES)
+                               [self.algorithm])
         if self.bc_regularisation is None:
             object.__setattr__(self, "bc_regularisation", "none" if not self.uses_bc
                                else "qfilter" if self.recipe == "stable" else "td3bc")
@@ -244,6 +270,9 @@ class TrainConfig:
             value = getattr(self, name)
             if not (is_finite_number(value) and value >= 0):
                 fail(owner, name, value, "a finite number >= 0")
+        if task.name != "paper" and self.exploring_start_velocity != 0:
+            fail(owner, "exploring_start_velocity", self.exploring_start_velocity,
+                 f"0 on the {task.name} task (its training starts are env.initial_state, e.g. 'random')")
         if self.critic_input not in CRITIC_INPUTS:
             fail(owner, "critic_input", self.critic_input, f"one of {CRITIC_INPUTS}")
         if self.bc_regularisation not in BC_REGULARISATIONS:
@@ -303,7 +332,12 @@ class TrainConfig:
         """Each env draws its exploration-noise std per round (FastTD3's mixed noise scales)."""
         return self.exploration_noise_min < self.exploration_noise
 
-    def training_env(self) -> EnvConfig:
+    @property
+    def task(self) -> str:
+        """The name of the task ``env`` belongs to (:data:`uavjax.envs.tasks.TASKS`)."""
+        return task_of(self.env).name
+
+    def training_env(self):
         """The env of the training episodes: ``env``, started from random offsets with velocities in
         ``±exploring_start_velocity`` when that is positive (evaluation always starts at rest)."""
         if self.exploring_start_velocity == 0:
@@ -363,8 +397,12 @@ class TrainConfig:
         return TrainConfig.from_dict(d)
 
     def to_dict(self) -> dict:
+        """The fields as JSON data; ``task`` names the env's task when it is not the paper's (a paper
+        config's dict is what it was before there were other tasks)."""
         d = dataclasses.asdict(self)
         d["env"] = self.env.to_dict()
+        if self.task != "paper":
+            d["task"] = self.task
         return d
 
     @classmethod
@@ -375,11 +413,12 @@ class TrainConfig:
             raise ConfigError(f"a TrainConfig dict is expected, got {type(d).__name__}")
         d = dict(d)
         env = d.pop("env", {})
+        task = task_named(d.pop("task", "paper"))
         if not isinstance(env, dict):
-            raise ConfigError(f"TrainConfig.env = {env!r} is invalid: allowed a dict of EnvConfig fields")
-        check_known_fields("EnvConfig", EnvConfig, env)
+            raise ConfigError(f"TrainConfig.env = {env!r} is invalid: allowed a dict of "
+                              f"{task.config_type.__name__} fields")
         check_known_fields("TrainConfig", cls, d)
         for name in ("actor_hidden", "critic_hidden"):
             if isinstance(d.get(name), list):
                 d[name] = tuple(d[name])
-        return cls(env=EnvConfig.from_dict(env), **d)
+        return cls(env=task.config_type.from_dict(env), **d)

@@ -1,6 +1,7 @@
 """Expert demonstrations for behaviour cloning (paper Algorithm 1, Phase 1).
 
-An :class:`ExpertDataset` keeps whole episodes (``observations [M, N, 15]``, ``actions [M, N, 6]``)
+An :class:`ExpertDataset` keeps whole episodes (``observations [M, N, obs]``, ``actions [M, N, A]``;
+the paper's task: obs 15, A 6)
 rather than windows, so one dataset serves any window length k; windows are cut at sampling time with
 the same rule as the replay buffer (SPEC §2: before the episode's start the first observation repeats).
 
@@ -28,8 +29,8 @@ import numpy as np
 from flax import struct
 
 from uavjax.agents.td3 import Demonstrations
-from uavjax.envs.dynamics import ACTION_BOUND
-from uavjax.envs.uav_env import EnvConfig, UAVTrackingEnv
+from uavjax.envs.tasks import task_of
+from uavjax.envs.uav_env import EnvConfig
 from uavjax.io import array_digest, atomic_write
 
 FORMAT_VERSION = 1
@@ -39,8 +40,8 @@ FORMAT_VERSION = 1
 class ExpertDataset:
     """Expert episodes; ``metadata`` (a JSON-able dict: source, env config, seed, …) is static."""
 
-    observations: jax.Array  # [M, N, 15]
-    actions: jax.Array       # [M, N, 6]
+    observations: jax.Array  # [M, N, obs]
+    actions: jax.Array       # [M, N, A]
     metadata: dict = struct.field(pytree_node=False, default_factory=dict)
 
     @property
@@ -68,13 +69,15 @@ def sample_demonstrations(dataset: ExpertDataset, key: jax.Array, batch_size: in
     )
 
 
-def collect(env: UAVTrackingEnv, init, apply, key: jax.Array, num_episodes: int,
+def collect(env, init, apply, key: jax.Array, num_episodes: int,
             execution_noise_std: float = 0.0, metadata: dict | None = None) -> ExpertDataset:
     """Roll out the expert ``(init, apply)`` for ``num_episodes`` episodes from ``env.reset``.
 
     Labels are the expert's clean actions; the executed actions carry extra Gaussian noise of std
-    ``execution_noise_std`` (m/s²), clipped to ±5, on top of whatever noise the env itself adds.
+    ``execution_noise_std`` (action units: m/s² on the paper's task), clipped to the task's action
+    bound, on top of whatever noise the env itself adds.
     """
+    bound = task_of(env.config).action_bound
 
     def episode(key):
         reset_key, noise_key = jax.random.split(key)
@@ -85,7 +88,7 @@ def collect(env: UAVTrackingEnv, init, apply, key: jax.Array, num_episodes: int,
             state, carry = c
             action, carry = apply(carry, state.obs)
             executed = jnp.clip(action + execution_noise_std * jax.random.normal(k, action.shape),
-                                -ACTION_BOUND, ACTION_BOUND)
+                                -bound, bound)
             next_state = env.step(state, executed)
             return (next_state, carry), (state.obs, action)
 
@@ -128,8 +131,8 @@ def load(path: str | os.PathLike) -> ExpertDataset:
         raise ValueError(f"{path} is not a readable expert dataset (its metadata is not a JSON object)")
     if meta.get("format_version") != FORMAT_VERSION:
         raise ValueError(f"{path}: unsupported expert dataset format {meta.get('format_version')!r}")
-    if obs.ndim != 3 or obs.shape[-1] != 15 or actions.shape != obs.shape[:2] + (6,):
-        raise ValueError(f"{path}: expected observations [M, N, 15] and actions [M, N, 6], "
+    if obs.ndim != 3 or actions.ndim != 3 or actions.shape[:2] != obs.shape[:2]:
+        raise ValueError(f"{path}: expected observations [M, N, obs] and actions [M, N, A], "
                          f"got {obs.shape} and {actions.shape}")
     if obs.dtype != np.float32 or actions.dtype != np.float32:
         raise ValueError(f"{path}: expected float32 arrays, got {obs.dtype} and {actions.dtype}")
@@ -145,11 +148,10 @@ def _digest(*arrays: np.ndarray) -> str:
     return array_digest(arrays, with_dtype=False)
 
 
-def placeholder(window: int = 1) -> ExpertDataset:
+def placeholder(observation_size: int = 15, action_size: int = 6) -> ExpertDataset:
     """A one-episode dataset of zeros, for agents that do not clone (keeps the train state's shape)."""
-    del window
-    return ExpertDataset(observations=jnp.zeros((1, 1, 15), jnp.float32),
-                         actions=jnp.zeros((1, 1, 6), jnp.float32), metadata={"source": "none"})
+    return ExpertDataset(observations=jnp.zeros((1, 1, observation_size), jnp.float32),
+                         actions=jnp.zeros((1, 1, action_size), jnp.float32), metadata={"source": "none"})
 
 
 
@@ -176,17 +178,35 @@ CONTROLLER_EXPERTS: dict[str, str] = {
     "pd_linear": "the plain linear PD",
     "pd_weak": "the weak PD (velocity feedforward only, kp 6, kd 4)",
 }
+QUADROTOR_EXPERTS: dict[str, str] = {
+    "lee": "Lee's geometric controller with the re-tuned gains, reading only the observation",
+    "lee_firmware": "Lee's geometric controller with the Crazyflie firmware's gains, reading only the observation",
+}
+"""The quadrotor task's controllers that may be cloned (:mod:`uavjax.quadrotor_control`)."""
+
+
+def experts_for(env_config) -> dict[str, str]:
+    """The controller experts of ``env_config``'s task, name → phrase."""
+    return QUADROTOR_EXPERTS if task_of(env_config).name == "quadrotor" else CONTROLLER_EXPERTS
 """The classical controllers that may be cloned, by name (:func:`controller_expert`), with a phrase
 for reports. Their scores on the spiral at dt 0.1 from rest: 0.0398, 0.0417, 0.0699 (the
 optimal-control limit: 0.0387)."""
 
 
-def controller_expert(name: str, env_config: EnvConfig) -> Expert:
-    """The controller ``name`` of :data:`CONTROLLER_EXPERTS`, built for ``env_config`` (its dt)."""
+def controller_expert(name: str, env_config) -> Expert:
+    """The controller ``name`` of :func:`experts_for` ``env_config``'s task, built for it (its dt;
+    on the quadrotor its nominal vehicle and observation layout)."""
     from uavjax import control
 
-    if name not in CONTROLLER_EXPERTS:
-        raise ValueError(f"expert {name!r} is unknown: allowed one of {tuple(CONTROLLER_EXPERTS)}")
+    known = experts_for(env_config)
+    if name not in known:
+        raise ValueError(f"expert {name!r} is unknown for the {task_of(env_config).name} task: allowed "
+                         f"one of {tuple(known)}")
+    if known is QUADROTOR_EXPERTS:
+        from uavjax import quadrotor_control as qc
+
+        gains = qc.TUNED_GAINS if name == "lee" else qc.FIRMWARE_GAINS
+        return (name, *qc.lee_controller(env_config, "observation", gains))
     if name == "pd_weak":
         return (name, *control.weak_pd_controller(env_config))
     return pd_expert(env_config, control.linear_pd_gains(env_config.dt) if name == "pd_linear" else None,
@@ -206,21 +226,26 @@ def episode_counts(num_episodes: int, num_sources: int) -> list[int]:
     return [num_episodes // blocks + (1 if i < num_episodes % blocks else 0) for i in range(blocks)]
 
 
-def describe(source: str, num_episodes: int, num_sources: int, execution_noise_std: float) -> str:
+def describe(source: str, num_episodes: int, num_sources: int, execution_noise_std: float,
+             task: str = "paper") -> str:
     """The description :func:`build` stores for these settings (``source`` names the experts)."""
     counts = episode_counts(num_episodes, num_sources)
-    from_rest = sum(counts[i] for i in range(0, len(counts), len(STARTS)))
-    return (f"{source}: {num_episodes} episodes ({from_rest} from rest, {num_episodes - from_rest} "
-            f"from random starts), executed with Gaussian noise σ = {execution_noise_std:g} m/s², "
+    first = sum(counts[i] for i in range(0, len(counts), len(STARTS)))
+    where, unit = (("on the reference", "") if task == "quadrotor" else ("from rest", " m/s²"))
+    return (f"{source}: {num_episodes} episodes ({first} {where}, {num_episodes - first} "
+            f"from random starts), executed with Gaussian noise σ = {execution_noise_std:g}{unit}, "
             "labelled with the expert's clean actions (DAgger-style)")
 
 
-def build(env_config: EnvConfig, sources: Sequence[Expert], num_episodes: int, *,
-          execution_noise_std: float = 0.5, seed: int = 0, description: str | None = None,
+def build(env_config, sources: Sequence[Expert], num_episodes: int, *,
+          execution_noise_std: float | None = None, seed: int = 0, description: str | None = None,
           metadata: Mapping[str, Any] | None = None) -> ExpertDataset:
     """``num_episodes`` DAgger-style episodes of the ``sources`` on the task ``env_config`` (its own
     action noise off: the execution noise takes its place).
 
+    ``env_config`` is any task's (:mod:`uavjax.envs.tasks`); its :attr:`~uavjax.envs.tasks.Task.
+    expert_starts` take the place of :data:`STARTS` (the paper's) and ``execution_noise_std`` not
+    given is its ``expert_noise`` (0.5 m/s² on the paper's task).
     The episodes are split as evenly as possible over the blocks (source, start) for every source
     and every start of :data:`STARTS` (the first blocks take the remainder); block ``i`` is collected
     with :func:`collect` from ``PRNGKey(1000 · seed + i)``. ``description`` names the sources in the
@@ -230,21 +255,25 @@ def build(env_config: EnvConfig, sources: Sequence[Expert], num_episodes: int, *
     """
     if not sources:
         raise ValueError("build needs at least one expert")
-    env_base = env_config.replace(action_noise_std=0.0)
-    blocks = [(source, start) for source in sources for start in STARTS]
+    task = task_of(env_config)
+    if execution_noise_std is None:
+        execution_noise_std = task.expert_noise
+    env_base = task.without_action_noise(env_config)
+    blocks = [(source, start) for source in sources for start in task.expert_starts]
     counts = episode_counts(num_episodes, len(sources))
-    starts = {start: sum(c for c, (_, s) in zip(counts, blocks) if s == start) for start in STARTS}
+    starts = {start: sum(c for c, (_, s) in zip(counts, blocks) if s == start)
+              for start in task.expert_starts}
     obs, actions = [], []
     for i, (((_, init, apply), start), count) in enumerate(zip(blocks, counts)):
         if count == 0:
             continue
-        env = UAVTrackingEnv(env_base.replace(initial_state=start))
+        env = task.make_env(env_base.replace(initial_state=start))
         part = collect(env, init, apply, jax.random.PRNGKey(seed * 1000 + i), count,
                        execution_noise_std=execution_noise_std)
         obs.append(part.observations)
         actions.append(part.actions)
     text = describe(description or ", ".join(name for name, _, _ in sources), num_episodes, len(sources),
-                    execution_noise_std)
+                    execution_noise_std, task.name)
     return ExpertDataset(jnp.concatenate(obs), jnp.concatenate(actions),
                          {**(metadata or {}), "description": text, "env": env_base.to_dict(),
                           "num_episodes": num_episodes, "execution_noise_std": execution_noise_std,

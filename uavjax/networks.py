@@ -29,6 +29,18 @@ FRAME_FEATURES = 18
 _SCALE = jnp.array([1.0] * 3 + [1.0] * 3 + [1.0] * 3 + [5.0] * 3 + [3.0] * 3 + [1.0] * 3, jnp.float32)
 
 
+def input_features(window: jax.Array, dt: float, input_scale: tuple[float, ...] | None) -> jax.Array:
+    """The actor's per-frame features: the paper's :func:`frame_features` (``input_scale`` None), or
+    for another task the leading ``len(input_scale)`` numbers of each frame (the actor's part of the
+    observation) divided element-wise by ``input_scale`` (:attr:`uavjax.envs.tasks.Task.input_scale`)."""
+    if input_scale is None:
+        return frame_features(window, dt)
+    n = len(input_scale)
+    if window.ndim < 2 or window.shape[-1] < n:
+        raise ValueError(f"window must have shape (..., k, >= {n}), got {window.shape}")
+    return window[..., :n] / jnp.asarray(input_scale, jnp.float32)
+
+
 def frame_features(window: jax.Array, dt: float) -> jax.Array:
     """``(..., k, 15) -> (..., k, 18)``: per frame ``[p - p_ref, v, Θ, ω, p_ref, Δp_ref/dt]`` scaled.
 
@@ -59,19 +71,25 @@ class MLP(nn.Module):
 
 
 class MLPActor(nn.Module):
-    """``π(window) = 5·tanh(MLP(features of the newest frame))``; ignores older frames."""
+    """``π(window) = bound·tanh(MLP(features of the newest frame))``; ignores older frames.
+
+    ``action_size``/``action_bound``/``input_scale``: the task's (:class:`uavjax.envs.tasks.Task`;
+    the defaults are the paper's 6 actions in ±5 and its frame features)."""
 
     hidden: Sequence[int] = (64, 64)
     last_layer_scale: float = 0.01
     dt: float = 0.1
+    action_size: int = ACTION_SIZE
+    action_bound: float = ACTION_BOUND
+    input_scale: tuple[float, ...] | None = None
 
     def features(self, window: jax.Array) -> jax.Array:
-        return frame_features(window, self.dt)[..., -1, :]
+        return input_features(window, self.dt, self.input_scale)[..., -1, :]
 
     @nn.compact
     def __call__(self, window: jax.Array) -> jax.Array:
-        pre = MLP(self.hidden, ACTION_SIZE, self.last_layer_scale)(self.features(window))
-        return ACTION_BOUND * jnp.tanh(pre)
+        pre = MLP(self.hidden, self.action_size, self.last_layer_scale)(self.features(window))
+        return self.action_bound * jnp.tanh(pre)
 
 
 # -- the LSTM ---------------------------------------------------------------------------------------
@@ -160,19 +178,23 @@ class LSTMEncoder(nn.Module):
 
 class LSTMActor(nn.Module):
     """The paper's LSTM actor: an LSTM over the window's frames, its last hidden state ``h_t`` into an
-    MLP head, ``5·tanh`` out. :meth:`encode` gives ``h_t`` (the paper's critic input)."""
+    MLP head, ``bound·tanh`` out. :meth:`encode` gives ``h_t`` (the paper's critic input). The task
+    fields are those of :class:`MLPActor`."""
 
     lstm_size: int = 32
     hidden: Sequence[int] = (64,)
     last_layer_scale: float = 0.01
     dt: float = 0.1
+    action_size: int = ACTION_SIZE
+    action_bound: float = ACTION_BOUND
+    input_scale: tuple[float, ...] | None = None
 
     def setup(self):
         self.rnn = LSTMEncoder(self.lstm_size)
-        self.head = MLP(self.hidden, ACTION_SIZE, self.last_layer_scale)
+        self.head = MLP(self.hidden, self.action_size, self.last_layer_scale)
 
     def encode(self, window: jax.Array) -> jax.Array:
-        x = frame_features(window, self.dt)
+        x = input_features(window, self.dt, self.input_scale)
         lead = x.shape[:-2]
         x = x.reshape((-1,) + x.shape[-2:])
         h = self.rnn(x)
@@ -182,22 +204,26 @@ class LSTMActor(nn.Module):
         h = self.encode(window)
         # The newest frame goes to the head directly as well: the LSTM then only has to carry what
         # the newest frame does not say (the target's motion), which it learns much faster.
-        x = jnp.concatenate([h, frame_features(window, self.dt)[..., -1, :]], axis=-1)
-        return ACTION_BOUND * jnp.tanh(self.head(x))
+        x = jnp.concatenate([h, input_features(window, self.dt, self.input_scale)[..., -1, :]], axis=-1)
+        return self.action_bound * jnp.tanh(self.head(x))
 
 
 class Critic(nn.Module):
     """``Q(input, a)``: an MLP over the concatenated input features and action (action scaled to ±1)."""
 
     hidden: Sequence[int] = (64, 64)
+    action_bound: float = ACTION_BOUND
 
     @nn.compact
     def __call__(self, inputs: jax.Array, action: jax.Array) -> jax.Array:
-        x = jnp.concatenate([inputs, action / ACTION_BOUND], axis=-1)
+        x = jnp.concatenate([inputs, action / self.action_bound], axis=-1)
         return MLP(self.hidden, 1)(x)[..., 0]
 
 
-def window_inputs(window: jax.Array, dt: float) -> jax.Array:
-    """The critic's own encoding of a window: all frames' features, flattened."""
-    x = frame_features(window, dt)
+def window_inputs(window: jax.Array, dt: float, input_scale: tuple[float, ...] | None = None) -> jax.Array:
+    """The critic's own encoding of a window: all frames' features (:func:`input_features`, and with an
+    ``input_scale`` also the numbers after the actor's part: the critic's privileged extras), flattened."""
+    x = input_features(window, dt, input_scale)
+    if input_scale is not None and window.shape[-1] > len(input_scale):
+        x = jnp.concatenate([x, window[..., len(input_scale):]], axis=-1)
     return x.reshape(x.shape[:-2] + (math.prod(x.shape[-2:]),))

@@ -27,8 +27,6 @@ import numpy as np
 from flax import serialization
 
 from uavjax.config import TrainConfig
-from uavjax.envs.dynamics import ACTION_SIZE
-from uavjax.envs.uav_env import OBSERVATION_SIZE
 from uavjax.io import atomic_write, bytes_digest, to_jsonable
 
 FORMAT_VERSION = 1
@@ -58,7 +56,7 @@ def _agent(config: TrainConfig):
 
 
 def _expected_params(agent) -> Any:
-    window = jax.ShapeDtypeStruct((1, agent.window, OBSERVATION_SIZE), jnp.float32)
+    window = jax.ShapeDtypeStruct((1, agent.window, agent.observation_size), jnp.float32)
     return jax.eval_shape(agent.actor.init, jax.ShapeDtypeStruct((2,), jnp.uint32), window)
 
 
@@ -192,7 +190,8 @@ class Policy:
 
     ``reset(first_obs) -> carry`` and ``act(carry, obs) -> (action, carry)`` take and return numpy
     arrays, for one observation ``(15,)`` (carry ``(k, 15)``, action ``(6,)``) or a batch ``(B, 15)``
-    (carry ``(B, k, 15)``, action ``(B, 6)``). The step is one jitted function per policy (it compiles
+    (carry ``(B, k, 15)``, action ``(B, 6)``) on the paper's task; on another task (``config.task``)
+    its observation and action sizes take the place of 15 and 6 (the quadrotor: 34 and 4). The step is one jitted function per policy (it compiles
     once per input shape). :meth:`functional` gives the same policy as a jittable ``(init, apply)``
     pair, the form :mod:`uavjax.evaluation` scans.
 
@@ -242,9 +241,9 @@ class Policy:
 
     def _obs(self, obs, name: str) -> np.ndarray:
         obs = np.asarray(obs, np.float32)
-        if obs.ndim not in (1, 2) or obs.shape[-1] != OBSERVATION_SIZE:
-            raise ValueError(f"{name} must have shape ({OBSERVATION_SIZE},) or (B, {OBSERVATION_SIZE}), "
-                             f"got {obs.shape}")
+        n = self.agent.observation_size
+        if obs.ndim not in (1, 2) or obs.shape[-1] != n:
+            raise ValueError(f"{name} must have shape ({n},) or (B, {n}), got {obs.shape}")
         return obs
 
     def reset(self, first_obs) -> np.ndarray:
@@ -256,12 +255,13 @@ class Policy:
         """The deterministic action for ``obs`` and the next carry."""
         obs = self._obs(obs, "obs")
         carry = np.asarray(carry, np.float32)
-        if carry.shape != obs.shape[:-1] + (self.window, OBSERVATION_SIZE):
+        want = obs.shape[:-1] + (self.window, self.agent.observation_size)
+        if carry.shape != want:
             raise ValueError(f"carry has shape {carry.shape}; for obs of shape {obs.shape} it must be "
-                             f"{obs.shape[:-1] + (self.window, OBSERVATION_SIZE)} (from reset)")
+                             f"{want} (from reset)")
         action, window = self._step(self.params, carry, obs)
         action = np.asarray(action)
-        assert action.shape == obs.shape[:-1] + (ACTION_SIZE,)
+        assert action.shape == obs.shape[:-1] + (self.agent.action_size,)
         return action, np.asarray(window)
 
     def functional(self, params: Any = None) -> tuple[Callable, Callable]:

@@ -49,6 +49,7 @@ import numpy as np
 from uavjax import evaluation, experts
 from uavjax.checkpoint import Checkpointer, CheckpointError, ConfigMismatchError, expert_digest, host_copy
 from uavjax.config import TrainConfig
+from uavjax.envs.tasks import task_of
 from uavjax.experts import ExpertDataset
 from uavjax.grid import Grid, as_grid
 from uavjax.io import atomic_text, to_jsonable
@@ -101,8 +102,10 @@ def seed_keys(seeds: Sequence[int]) -> jax.Array:
 
 
 def _prepare_expert(config: TrainConfig, expert) -> ExpertDataset:
+    task = task_of(config.env)
+    sizes = (task.observation_size(config.env), task.action_size)
     if not config.uses_bc:
-        return experts.placeholder()
+        return experts.placeholder(*sizes)
     if expert is None:
         raise ValueError(f"{config.algorithm} clones an expert: pass expert= (an ExpertDataset or the "
                          "path of one saved by uavjax.experts.save)")
@@ -110,6 +113,11 @@ def _prepare_expert(config: TrainConfig, expert) -> ExpertDataset:
         expert = experts.load(expert)
     if expert.observations.shape[1] < 1:
         raise ValueError("the expert dataset holds no steps")
+    got = (expert.observations.shape[-1], expert.actions.shape[-1])
+    if got != sizes:
+        raise ValueError(f"the expert dataset holds observations of {got[0]} and actions of {got[1]} "
+                         f"numbers; the {task.name} task of this config has {sizes[0]} and {sizes[1]} "
+                         "(collected on another task?)")
     for name in ("observations", "actions"):
         if not np.all(np.isfinite(np.asarray(getattr(expert, name)))):
             raise ValueError(f"the expert dataset's {name} hold non-finite values (NaN or inf): "
@@ -350,6 +358,18 @@ def _set_postfix(bar, config: TrainConfig, logs: dict, chunks: int) -> None:
                     ret=f"{ret:.3f}", eval_mae=f"{mae:.4f}", refresh=True)
 
 
+def _evaluation_task(config: TrainConfig) -> dict:
+    """What the deterministic evaluation of ``metrics.json`` flew (``config.env.evaluation_config()``)."""
+    env = config.env.evaluation_config()
+    if config.task == "paper":
+        return {"task": "training task, from rest, no action noise, deterministic policy (SPEC §4)",
+                "integrator": env.integrator, "dt": env.dt, "episode_steps": env.episode_steps,
+                "trajectory": env.trajectory}
+    return {"task": f"{config.task}: the nominal vehicle on the reference, started on it, deterministic policy",
+            "dt": env.dt, "episode_steps": env.episode_steps, "trajectory": env.trajectory,
+            "trajectory_params": dict(env.trajectory_params)}
+
+
 def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str | None) -> None:
     logs = result.logs
     actor = jax.tree.map(host_copy, result.state.agent.actor)
@@ -373,14 +393,7 @@ def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str 
             "seed": seed,
             **grid_meta,
             "episodes": config.episodes,
-            "evaluation": {
-                "task": "training task, from rest, no action noise, deterministic policy (SPEC §4)",
-                "integrator": config.env.integrator,
-                "dt": config.env.dt,
-                "episode_steps": config.env.episode_steps,
-                "trajectory": config.env.trajectory,
-                **to_jsonable(m),
-            },
+            "evaluation": {**_evaluation_task(config), **to_jsonable(m)},
             "training": {
                 "final_return_mean": logs["rounds"]["return_mean"][i][-1],
                 "final_eval": {f: logs["eval"][f][i][-1] for f in EVAL_FIELDS},

@@ -27,10 +27,8 @@ from flax import struct
 from uavjax import evaluation, replay
 from uavjax.agents.td3 import Agent, AgentState, Demonstrations, make_agent
 from uavjax.config import Hyperparams, TrainConfig
-from uavjax.envs.dynamics import ACTION_SIZE
-from uavjax.envs.uav_env import OBSERVATION_SIZE, UAVTrackingEnv
+from uavjax.envs.tasks import task_of
 from uavjax.experts import ExpertDataset, sample_demonstrations
-from uavjax.envs.dynamics import ACTION_BOUND
 
 
 @struct.dataclass
@@ -130,8 +128,8 @@ def _finite(tree) -> jax.Array:
 class Trainer:
     config: TrainConfig
     agent: Agent
-    env: UAVTrackingEnv
-    eval_env: UAVTrackingEnv
+    env: Any        # the task's brax Env (uavjax.envs.tasks)
+    eval_env: Any
     init: Callable[[jax.Array, ExpertDataset], TrainState]
     pretrain: Callable[[TrainState], tuple[TrainState, jax.Array]]
     run_chunk: Callable[[TrainState, jax.Array], tuple[TrainState, tuple[RoundLog, EvalLog]]]
@@ -142,15 +140,16 @@ class Trainer:
 def make_train(config: TrainConfig) -> Trainer:
     """The pure functions of one run of ``config``; see the module docstring for their nesting."""
     agent = make_agent(config)
-    env = UAVTrackingEnv(config.training_env())
-    eval_env = UAVTrackingEnv(config.env.evaluation_config())
+    task = task_of(config.env)
+    env = task.make_env(config.training_env())
+    eval_env = task.make_env(config.env.evaluation_config())
     n_envs, k, steps = config.num_envs, config.window, config.env.episode_steps
 
     def init(key: jax.Array, expert: ExpertDataset) -> TrainState:
         agent_key, key = jax.random.split(key)
         return TrainState(
             agent=agent.init(agent_key),
-            replay=replay.init(config.buffer_steps, n_envs, OBSERVATION_SIZE, ACTION_SIZE),
+            replay=replay.init(config.buffer_steps, n_envs, agent.observation_size, agent.action_size),
             expert=expert, hp=config.hyperparams(), key=key)
 
     def pretrain(state: TrainState):
@@ -215,8 +214,8 @@ def make_train(config: TrainConfig) -> Trainer:
             action = agent.explore(state.agent.actor, window, act_key, noise_std)
             random_step = jnp.int32(0)
             if config.random_warmup:
-                uniform = jax.random.uniform(act_key, action.shape, minval=-ACTION_BOUND,
-                                             maxval=ACTION_BOUND)
+                uniform = jax.random.uniform(act_key, action.shape, minval=-agent.action_bound,
+                                             maxval=agent.action_bound)
                 random_step = (global_step < config.warmup_steps).astype(jnp.int32)
                 action = jnp.where(random_step > 0, uniform, action)
             next_state = jax.vmap(env.step)(env_state, action)

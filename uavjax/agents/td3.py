@@ -33,8 +33,7 @@ import optax
 from flax import struct
 
 from uavjax.config import Hyperparams, TrainConfig
-from uavjax.envs.dynamics import ACTION_BOUND, ACTION_SIZE
-from uavjax.envs.uav_env import OBSERVATION_SIZE
+from uavjax.envs.tasks import task_of
 from uavjax.networks import Critic, LSTMActor, MLPActor, window_inputs
 
 
@@ -118,6 +117,9 @@ class Agent:
     window: int
     target_update: str = "with_actor"   # "with_actor" | "every_update"
     value_scale: float = 0.0            # c of the value transform; 0: the critics fit Q itself
+    observation_size: int = 15          # the task's (uavjax.envs.tasks.Task): the paper's by default
+    action_size: int = 6
+    action_bound: float = 5.0
 
     def at_dt(self, dt: float) -> "Agent":
         """The same agent with networks that run at sample time ``dt`` (parameters unchanged)."""
@@ -126,10 +128,10 @@ class Agent:
     # -- initialisation -----------------------------------------------------------------------------
     def init(self, key: jax.Array) -> AgentState:
         actor_key, critic_key = jax.random.split(key)
-        window = jnp.zeros((1, self.window, OBSERVATION_SIZE), jnp.float32)
+        window = jnp.zeros((1, self.window, self.observation_size), jnp.float32)
         actor = self.actor.init(actor_key, window)
         inputs = self.critic_inputs(actor, window)
-        action = jnp.zeros((1, ACTION_SIZE), jnp.float32)
+        action = jnp.zeros((1, self.action_size), jnp.float32)
         critic = jax.vmap(lambda k: self.critic.init(k, inputs, action))(
             jax.random.split(critic_key, self.num_critics))
         # Targets are copies, not the same buffers (buffer donation would break otherwise).
@@ -140,20 +142,21 @@ class Agent:
 
     # -- forward passes -----------------------------------------------------------------------------
     def act(self, actor_params, obs_window: jax.Array) -> jax.Array:
-        """Deterministic action ``π(window)`` in ``[-5, 5]^6`` for windows ``(..., k, 15)``."""
+        """Deterministic action ``π(window)`` in ``[-bound, bound]^A`` for windows ``(..., k, obs)``
+        (the paper: ``[-5, 5]^6``, obs 15)."""
         return self.actor.apply(actor_params, obs_window)
 
     def explore(self, actor_params, obs_window, key, noise_std) -> jax.Array:
-        """``clip(π(window) + N(0, σ²), -5, 5)``: the behaviour policy."""
+        """``clip(π(window) + N(0, σ²), -bound, bound)``: the behaviour policy."""
         action = self.act(actor_params, obs_window)
         noise = noise_std * jax.random.normal(key, action.shape)
-        return jnp.clip(action + noise, -ACTION_BOUND, ACTION_BOUND)
+        return jnp.clip(action + noise, -self.action_bound, self.action_bound)
 
     def critic_inputs(self, actor_params, obs_window):
         if self.critic_input == "actor_features":
             h = self.actor.apply(actor_params, obs_window, method="encode")
             return jax.lax.stop_gradient(h)
-        return window_inputs(obs_window, self.actor.dt)
+        return window_inputs(obs_window, self.actor.dt, self.actor.input_scale)
 
     def q_values(self, critic_params, inputs, action) -> jax.Array:
         """``[num_critics, B]`` values of all critics."""
@@ -165,7 +168,7 @@ class Agent:
         next_action = self.act(actor_target_params, next_obs_window)
         noise = jnp.clip(hp.target_noise * jax.random.normal(key, next_action.shape),
                          -hp.target_noise_clip, hp.target_noise_clip)
-        return jnp.clip(next_action + noise, -ACTION_BOUND, ACTION_BOUND)
+        return jnp.clip(next_action + noise, -self.action_bound, self.action_bound)
 
     def td_target(self, state: AgentState, batch: Transitions, hp: Hyperparams, key) -> jax.Array:
         """``y = r + γ · m · min_i Q'_i(s', a')`` (``m = 1`` or ``1 - d``, see the module docstring);
@@ -202,7 +205,7 @@ class Agent:
         if self.critic_input == "actor_features":
             inputs = self.actor.apply(actor_params, batch.obs_window, method="encode")
         else:
-            inputs = window_inputs(batch.obs_window, self.actor.dt)
+            inputs = window_inputs(batch.obs_window, self.actor.dt, self.actor.input_scale)
         q = jax.vmap(self.critic.apply, in_axes=(0, None, None))(critic_params, inputs, action)[0]
         if self.bc_regularisation == "none":
             return -jnp.mean(q)
@@ -284,14 +287,17 @@ def q_filter(agent: Agent, actor_params, critic_params, demos: Demonstrations,
 def make_agent(config: TrainConfig) -> Agent:
     """The agent that ``config.algorithm`` names, with the config's network sizes."""
     scale = config.actor_init_scale
+    task = task_of(config.env)
+    io = dict(action_size=task.action_size, action_bound=task.action_bound,
+              input_scale=task.input_scale(config.env))
     if config.uses_lstm:
         actor = LSTMActor(lstm_size=config.lstm_size, hidden=config.actor_hidden, dt=config.env.dt,
-                          last_layer_scale=scale)
+                          last_layer_scale=scale, **io)
     else:
-        actor = MLPActor(hidden=config.actor_hidden, dt=config.env.dt, last_layer_scale=scale)
+        actor = MLPActor(hidden=config.actor_hidden, dt=config.env.dt, last_layer_scale=scale, **io)
     return Agent(
         actor=actor,
-        critic=Critic(hidden=config.critic_hidden),
+        critic=Critic(hidden=config.critic_hidden, action_bound=task.action_bound),
         num_critics=config.num_critics,
         policy_delay=config.effective_policy_delay,
         critic_input=config.critic_input if config.uses_lstm else "own",
@@ -300,4 +306,7 @@ def make_agent(config: TrainConfig) -> Agent:
         window=config.window,
         target_update=config.target_update,
         value_scale=float(config.critic_value_scale),
+        observation_size=task.observation_size(config.env),
+        action_size=task.action_size,
+        action_bound=task.action_bound,
     )

@@ -93,6 +93,18 @@ def observation_layout(config: QuadrotorConfig) -> dict[str, slice]:
     return out
 
 
+def observation_scale(config: QuadrotorConfig) -> tuple[float, ...]:
+    """A typical magnitude of each element of the actor's observation, for networks that divide
+    their inputs by it: position error 0.1 m, velocity error 0.5 m/s, rotation 1, body rates 2 rad/s,
+    last action 1, and each preview offset ``2 m/s × its look-ahead time`` (so that it reads as the
+    reference's mean velocity over the look-ahead, in units of 2 m/s)."""
+    scale = [0.1] * 3 + [0.5] * 3 + [1.0] * 9 + [2.0] * 3 + [1.0] * 4
+    for t in config.preview_times:
+        scale += [2.0 * t] * 3
+    assert len(scale) == actor_observation_size(config)
+    return tuple(scale)
+
+
 def hover_command(config: QuadrotorConfig) -> float:
     """The normalised command that holds the nominal vehicle still: ``2 (m g / 4) / f_max - 1``."""
     return 2.0 * (config.mass * config.gravity / qd.NUM_MOTORS) / config.max_thrust - 1.0
@@ -406,4 +418,5 @@ def make_quadrotor_env(name: str = "quadrotor", **overrides: Any) -> QuadrotorEn
 
 __all__ = ["ACTION_SIZE", "BASE_OBSERVATION_LAYOUT", "PREVIEW_START", "PRIVILEGED_LAYOUT",
            "PRIVILEGED_SIZE", "QUADROTOR_PRESETS", "QuadrotorEnv", "actor_observation_size",
-           "flat_attitude", "hover_command", "make_quadrotor_env", "observation_layout"]
+           "flat_attitude", "hover_command", "make_quadrotor_env", "observation_layout",
+           "observation_scale"]

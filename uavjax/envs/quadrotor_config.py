@@ -238,12 +238,36 @@ class QuadrotorConfig:
 
     def replace(self, **overrides: Any) -> "QuadrotorConfig":
         """A copy with ``overrides``; an unknown field name is an error listing the known ones."""
-        fields = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(overrides) - fields)
-        if unknown:
-            raise ConfigError(f"unknown QuadrotorConfig field(s) {unknown}; known fields: "
-                              f"{sorted(fields)}")
+        _check_fields(overrides)
         return dataclasses.replace(self, **overrides)
+
+    def evaluation_config(self) -> "QuadrotorConfig":
+        """The deterministic evaluation task of this training task: the nominal vehicle without
+        external force, on the fixed reference ``trajectory``/``trajectory_params``
+        (``reference_distribution="none"``), started on it (``initial_state="reference"``)."""
+        return self.nominal().replace(reference_distribution="none", initial_state="reference")
+
+    def to_dict(self) -> dict:
+        """The fields as JSON data: tuples as lists, ``trajectory_params`` as a mapping."""
+        d = dataclasses.asdict(self)
+        d["trajectory_params"] = dict(self.trajectory_params)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "QuadrotorConfig":
+        """The config of a :meth:`to_dict` output (a missing field takes its default; an unknown
+        field or a bad value is a ``ConfigError`` naming it)."""
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"a QuadrotorConfig dict is expected, got {type(d).__name__}")
+        _check_fields(d)
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+def _check_fields(names) -> None:
+    fields = {f.name for f in dataclasses.fields(QuadrotorConfig)}
+    unknown = sorted(set(names) - fields)
+    if unknown:
+        raise ConfigError(f"unknown QuadrotorConfig field(s) {unknown}; known fields: {sorted(fields)}")
 
 
 RANDOMIZATION_FIELDS: tuple[str, ...] = (
