@@ -34,8 +34,13 @@ class Episode(NamedTuple):
 
 
 def rollout(env: Env, init: PolicyInit, apply: PolicyApply, key: jax.Array,
-            num_steps: int | None = None) -> Episode:
-    """Run one episode of ``env`` under the policy from ``env.reset(key)``; pure and jittable."""
+            num_steps: int | None = None, hold_after_done: bool = False) -> Episode:
+    """Run one episode of ``env`` under the policy from ``env.reset(key)``; pure and jittable.
+
+    ``hold_after_done``: once a step ends the episode (``done``), every later step keeps that state
+    (for tasks whose episodes terminate early, e.g. the quadrotor's crash: the record then repeats
+    the state of the crash, so its errors count for the rest of the episode, with reward 0, and a
+    vehicle that tumbles after the crash cannot overflow the integration)."""
     num_steps = env.config.episode_steps if num_steps is None else num_steps
     state = env.reset(key)
     carry = init(state.obs)
@@ -43,14 +48,16 @@ def rollout(env: Env, init: PolicyInit, apply: PolicyApply, key: jax.Array,
     def body(c, _):
         state, carry = c
         action, carry = apply(carry, state.obs)
-        state = env.step(state, action)
+        over = state.done > 0 if hold_after_done else None
+        state = env.step(state, action) if over is None else jax.tree.map(
+            lambda old, new: jnp.where(over, old, new), state, env.step(state, action))
         record = Episode(
             position=state.pipeline_state.position,
             velocity=state.pipeline_state.velocity,
             target_position=state.info["target_position"],
             target_velocity=state.info["target_velocity"],
             action=action,
-            reward=state.reward,
+            reward=state.reward if over is None else jnp.where(over, 0.0, state.reward),
             nonfinite_action=state.info["nonfinite_action"],
         )
         return (state, carry), record

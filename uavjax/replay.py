@@ -53,7 +53,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-_FIELDS = ("obs", "action", "reward", "next_obs", "done", "step")
+_FIELDS = ("obs", "action", "reward", "next_obs", "done", "step", "terminal")
+_OPTIONAL = ("terminal",)  # zeros when a batch leaves it out (a task whose episodes never terminate)
 
 
 @struct.dataclass
@@ -69,6 +70,9 @@ class ReplayState:
             (at a time-limit end: the episode's final observation).
         done: ``[capacity_steps, num_envs]`` float32, 1.0 where the episode ended at this step.
         step: ``[capacity_steps, num_envs]`` int32, episode step index of ``obs`` (0 at the first).
+        terminal: ``[capacity_steps, num_envs]`` float32, 1.0 where the episode *terminated* at this
+            step (a crash: no value after it), as opposed to a time-limit end (``done`` alone), through
+            which the TD target bootstraps.
         insert_index: ``()`` int32, next row to write.
         size: ``()`` int32, rows filled (``<= capacity_steps``).
     """
@@ -79,6 +83,7 @@ class ReplayState:
     next_obs: jax.Array
     done: jax.Array
     step: jax.Array
+    terminal: jax.Array
     insert_index: jax.Array
     size: jax.Array
 
@@ -95,7 +100,8 @@ class Transition(NamedTuple):
     """A time-major chunk for :func:`add_many`: every field has leading axes ``[T, num_envs]``.
 
     ``obs``/``next_obs`` ``[T, num_envs, obs_size]``, ``action`` ``[T, num_envs, action_size]``,
-    ``reward``/``done`` ``[T, num_envs]`` and ``step`` ``[T, num_envs]`` (int).
+    ``reward``/``done`` ``[T, num_envs]`` and ``step`` ``[T, num_envs]`` (int); ``terminal``
+    ``[T, num_envs]`` (optional: zeros).
     """
 
     obs: jax.Array
@@ -104,6 +110,7 @@ class Transition(NamedTuple):
     next_obs: jax.Array
     done: jax.Array
     step: jax.Array
+    terminal: Any = None
 
 
 class Batch(NamedTuple):
@@ -113,8 +120,8 @@ class Batch(NamedTuple):
     ``[B, action_size]``, ``reward`` ``[B]``, ``next_obs_window`` ``[B, k, obs_size]`` (ends at
     ``next_obs``), ``done`` ``[B]``. ``horizon`` is ``None`` for one-step samples; for n-step
     samples (:func:`sample` with ``n_step > 1``) it is ``[B]`` float32, the number ``m`` of steps
-    the sample spans: ``reward`` is then ``Σ_{i<m} γ^i r_{t+i}``, and ``next_obs_window`` and ``done``
-    belong to the observation ``m`` steps later (bootstrap with ``γ^m``).
+    the sample spans: ``reward`` is then ``Σ_{i<m} γ^i r_{t+i}``, and ``next_obs_window``, ``done`` and
+    ``terminal`` ``[B]`` belong to the observation ``m`` steps later (bootstrap with ``γ^m``).
     """
 
     obs_window: jax.Array
@@ -123,6 +130,7 @@ class Batch(NamedTuple):
     next_obs_window: jax.Array
     done: jax.Array
     horizon: Any = None
+    terminal: Any = None
 
 
 def _positive_int(name: str, value: Any) -> int:
@@ -145,6 +153,7 @@ def init(capacity_steps: int, num_envs: int, obs_size: int, action_size: int) ->
         next_obs=jnp.zeros((c, n, o), jnp.float32),
         done=jnp.zeros((c, n), jnp.float32),
         step=jnp.zeros((c, n), jnp.int32),
+        terminal=jnp.zeros((c, n), jnp.float32),
         insert_index=jnp.zeros((), jnp.int32),
         size=jnp.zeros((), jnp.int32),
     )
@@ -152,11 +161,16 @@ def init(capacity_steps: int, num_envs: int, obs_size: int, action_size: int) ->
 
 def _as_fields(batch: Transition | Mapping[str, Any]) -> dict[str, Any]:
     if isinstance(batch, Mapping):
-        missing = [f for f in _FIELDS if f not in batch]
+        missing = [f for f in _FIELDS if f not in batch and f not in _OPTIONAL]
         if missing:
             raise ValueError(f"batch lacks fields {missing}; needs {list(_FIELDS)}")
-        return {f: batch[f] for f in _FIELDS}
-    return {f: getattr(batch, f) for f in _FIELDS}
+        fields = {f: batch.get(f) for f in _FIELDS}
+    else:
+        fields = {f: getattr(batch, f, None) for f in _FIELDS}
+    for f in _OPTIONAL:
+        if fields[f] is None:
+            fields[f] = jnp.zeros(jnp.shape(fields["done"]), jnp.float32)
+    return fields
 
 
 def add_many(state: ReplayState, batch: Transition | Mapping[str, Any]) -> ReplayState:
@@ -196,10 +210,15 @@ def add_many(state: ReplayState, batch: Transition | Mapping[str, Any]) -> Repla
 
 
 def add(state: ReplayState, obs: jax.Array, action: jax.Array, reward: jax.Array,
-        next_obs: jax.Array, done: jax.Array, step: jax.Array) -> ReplayState:
+        next_obs: jax.Array, done: jax.Array, step: jax.Array, terminal: jax.Array | None = None
+        ) -> ReplayState:
     """Append one row: ``obs``/``next_obs`` ``(num_envs, obs_size)``, ``action``
-    ``(num_envs, action_size)``, ``reward``/``done``/``step`` ``(num_envs,)``."""
-    row = dict(obs=obs, action=action, reward=reward, next_obs=next_obs, done=done, step=step)
+    ``(num_envs, action_size)``, ``reward``/``done``/``step``/``terminal`` ``(num_envs,)``
+    (``terminal`` not given: zeros)."""
+    if terminal is None:
+        terminal = jnp.zeros(jnp.shape(done), jnp.float32)
+    row = dict(obs=obs, action=action, reward=reward, next_obs=next_obs, done=done, step=step,
+               terminal=terminal)
     for name, value in row.items():
         expected = getattr(state, name).shape[1:]
         if jnp.shape(value) != expected:
@@ -233,7 +252,7 @@ def _gather(state: ReplayState, position: jax.Array, env: jax.Array, window: int
     next_obs_window = jnp.concatenate([obs_window[:, 1:], next_obs[:, None]], axis=1)
     return Batch(obs_window=obs_window, action=state.action[row, env],
                  reward=state.reward[row, env], next_obs_window=next_obs_window,
-                 done=state.done[row, env])
+                 done=state.done[row, env], terminal=state.terminal[row, env])
 
 
 def _n_step(state: ReplayState, position: jax.Array, env: jax.Array, window: int, n_step: int,
@@ -261,7 +280,7 @@ def _n_step(state: ReplayState, position: jax.Array, env: jax.Array, window: int
     last = _gather(state, position + horizon - 1, env, window)
     return Batch(obs_window=first.obs_window, action=first.action, reward=reward,
                  next_obs_window=last.next_obs_window, done=last.done,
-                 horizon=horizon.astype(jnp.float32))
+                 horizon=horizon.astype(jnp.float32), terminal=last.terminal)
 
 
 def sample(state: ReplayState, key: jax.Array, batch_size: int, window: int, n_step: int = 1,

@@ -169,7 +169,8 @@ def make_train(config: TrainConfig) -> Trainer:
 
     def evaluate(actor_params) -> EvalLog:
         init_fn, apply_fn = window_policy(agent, actor_params)
-        episode = evaluation.rollout(eval_env, init_fn, apply_fn, jax.random.PRNGKey(0))
+        episode = evaluation.rollout(eval_env, init_fn, apply_fn, jax.random.PRNGKey(0),
+                                     hold_after_done=task.can_terminate)
         m = evaluation.episode_metrics(episode)
         return EvalLog(position_mae=m["position"]["mae"]["overall"],
                        position_rmse=m["position"]["rmse"]["overall"],
@@ -219,9 +220,12 @@ def make_train(config: TrainConfig) -> Trainer:
                 random_step = (global_step < config.warmup_steps).astype(jnp.int32)
                 action = jnp.where(random_step > 0, uniform, action)
             next_state = jax.vmap(env.step)(env_state, action)
+            reward, terminal = next_state.reward, None
+            if task.can_terminate:
+                terminal = next_state.done * (1.0 - next_state.info["truncation"])
             buffer = replay.add(state.replay, obs=env_state.obs, action=action,
                                 reward=next_state.reward, next_obs=next_state.obs,
-                                done=next_state.done, step=env_state.info["step"])
+                                done=next_state.done, step=env_state.info["step"], terminal=terminal)
             state = state.replace(replay=buffer)
             first_update = (global_step - config.warmup_steps) * config.updates_per_step
             skipped = ((jnp.full((config.updates_per_step,), jnp.nan),) * 3
@@ -236,10 +240,21 @@ def make_train(config: TrainConfig) -> Trainer:
                     lambda s: (s, skipped), state.agent))
             state = state.replace(agent=agent_state)
             window = jnp.concatenate([window[:, 1:], next_state.obs[:, None]], axis=1)
+            if task.can_terminate:
+                # A terminated env starts a new episode at once (fresh draws, step 0, a fresh
+                # window), so that every lockstep step of the round is experience; the replay's
+                # step index keeps windows and n-step sums inside each episode.
+                restart = terminal > 0
+                fresh = jax.vmap(env.reset)(jax.random.split(jax.random.fold_in(act_key, 1), n_envs))
+                next_state = jax.tree.map(
+                    lambda new, old: jnp.where(restart.reshape((-1,) + (1,) * (old.ndim - 1)), new, old),
+                    fresh, next_state)
+                window = jnp.where(restart[:, None, None], jnp.repeat(fresh.obs[:, None], k, axis=1),
+                                   window)
             bad = jnp.any(next_state.info["nonfinite_action"] > 0) | ~jnp.all(jnp.isfinite(action))
             stats = (critic_loss, actor_loss, q_mean, bad, jnp.sum(critic_updated),
                      jnp.sum(actor_updated), random_step)
-            return (state, next_state, window, ret + next_state.reward), stats
+            return (state, next_state, window, ret + reward), stats
 
         xs = (jnp.arange(steps), jax.random.split(loop_key, steps))
         init_carry = (state.replace(key=key), env_state, window, jnp.zeros(n_envs))

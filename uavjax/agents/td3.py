@@ -7,8 +7,9 @@ a :class:`~uavjax.config.Hyperparams` pytree at every call, so they may differ p
 Update equations (Fujimoto et al. 2018; paper Algorithm 1):
 
 * target action  ``a' = clip(π'(s') + clip(N(0, σ̃), -c, c), -5, 5)``
-* TD target      ``y = r + γ · m · min_i Q'_i(s', a')`` with ``m = 1`` (bootstrap through time limits,
-  SPEC §2) or ``m = 1 - d`` (the paper's form)
+* TD target      ``y = r + γ · m · min_i Q'_i(s', a')`` with ``m = 1 - terminal`` (bootstrap through
+  time limits, SPEC §2; the paper's task never terminates, so there ``m = 1``) or ``m = 1 - d`` (the
+  paper's form)
 * critic loss    ``Σ_i mean (Q_i(s, a) - y)²``
 * actor loss     ``-mean Q_1(s, π(s))`` (+ a behaviour-cloning term, see :func:`actor_loss`), every
   ``policy_delay``-th update, followed by the soft updates ``θ' ← τ θ + (1 - τ) θ'``.
@@ -50,7 +51,8 @@ class AgentState:
 class Transitions(NamedTuple):
     """A minibatch of windows: ``obs_window``/``next_obs_window`` ``[B, k, 15]``, ``action [B, 6]``,
     ``reward [B]``, ``done [B]``; ``horizon [B]`` (optional): steps ``m`` of an n-step sample, whose
-    ``reward`` is the discounted sum over them and whose target bootstraps with ``γ^m``."""
+    ``reward`` is the discounted sum over them and whose target bootstraps with ``γ^m``;
+    ``terminal [B]`` (optional, zeros): 1.0 where the episode terminated (no value after it)."""
 
     obs_window: jax.Array
     action: jax.Array
@@ -58,6 +60,7 @@ class Transitions(NamedTuple):
     next_obs_window: jax.Array
     done: jax.Array
     horizon: Any = None
+    terminal: Any = None
 
 
 class Demonstrations(NamedTuple):
@@ -178,7 +181,10 @@ class Agent:
         next_q = jnp.min(self.q_values(state.critic_target, next_inputs, next_action), axis=0)
         if self.value_scale:
             next_q = unsquash(next_q, self.value_scale)
-        mask = 1.0 if self.bootstrap_truncation else 1.0 - batch.done
+        if not self.bootstrap_truncation:
+            mask = 1.0 - batch.done
+        else:  # bootstrap through time limits, never past a termination
+            mask = 1.0 if getattr(batch, "terminal", None) is None else 1.0 - batch.terminal
         discount = hp.gamma if batch.horizon is None else jnp.power(hp.gamma, batch.horizon)
         target = batch.reward + discount * mask * next_q
         if self.value_scale:

@@ -35,6 +35,9 @@ class Task:
       expert_starts: ``initial_state`` values expert episodes are collected from, in equal shares.
       expert_noise: the default std of the Gaussian execution noise of expert collection (action units).
       without_action_noise: ``config -> config`` with the env's own action noise off (expert collection).
+      can_terminate: whether an episode can end before its time limit (a crash: ``done`` with
+        ``info["truncation"] = 0``); the trainer then restarts such envs within a round and
+        evaluations hold the state after the end.
     """
 
     name: str
@@ -48,6 +51,7 @@ class Task:
     expert_starts: tuple[str, ...]
     expert_noise: float
     without_action_noise: Callable[[Any], Any]
+    can_terminate: bool = False
 
     def make_env(self, config):
         return self.env_type(config)
@@ -69,7 +73,8 @@ TASKS: dict[str, Task] = {
         action_size=quad.ACTION_SIZE, action_bound=1.0, observation_size=_quadrotor_observation_size,
         actor_observation_size=quad.actor_observation_size, input_scale=quad.observation_scale,
         # On the reference, and perturbed around it (the states a slightly wrong student visits).
-        expert_starts=("reference", "random"), expert_noise=0.05, without_action_noise=lambda c: c),
+        expert_starts=("reference", "random"), expert_noise=0.05, without_action_noise=lambda c: c,
+        can_terminate=True),
 }
 
 
