@@ -105,6 +105,10 @@ PRESETS: dict[str, Preset] = {
                         "actor_freeze_steps": 16, "actor_lr_ramp_steps": 16, "batch_size": 32,
                         "actor_hidden": [16], "critic_hidden": [16], "env_scale": 8,
                         "rows": ["recipe", "no_value_transform", "paper", "envs_256"]},
+            "quadrotor": {"seeds": 2, "algorithms": ["td3_bc", "td3"], "vehicles": ["nominal"],
+                          "bc_episodes": 8, "scratch_episodes": 8, "num_envs": 4, "episode_steps": 20,
+                          "bc_steps": 20, "expert_episodes": 2, "eval_episodes": 2, "eval_steps": 50,
+                          "warmup_steps": 8, "batch_size": 16, "actor_hidden": [16], "critic_hidden": [16]},
         },
     ),
 }

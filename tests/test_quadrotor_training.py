@@ -196,3 +196,55 @@ def test_cli_task_flags(tmp_path, capsys):
     assert main(["--out", str(tmp_path / "c"), "--task", "quadrotor", "--algorithm", "td3_bc",
                  "--expert", "pd"]) == 2
     assert "lee, lee_firmware" in capsys.readouterr().err
+
+
+def test_integral_observation_is_the_sum_of_observed_errors():
+    cfg = ENV.replace(integral_observation=True, episode_steps=60, mass_spread=0.1)
+    env = quad.QuadrotorEnv(cfg)
+    layout = quad.observation_layout(cfg)
+    assert env.observation_size == 37 and layout["position_error_integral"] == slice(34, 37)
+    assert quad.observation_scale(cfg)[-3:] == (0.01,) * 3
+    init, apply = lee_controller(env, "observation", TUNED_GAINS)
+
+    def body(c, _):
+        state, carry = c
+        u, carry = apply(carry, state.obs)
+        return (env.step(state, u), carry), (state.obs, carry.position_integral)
+
+    state = env.reset(jax.random.PRNGKey(4))
+    _, (obs, lee_integral) = jax.jit(lambda s: jax.lax.scan(body, (s, init(s.obs)), None, length=60))(state)
+    obs = np.asarray(obs, np.float64)
+    # By hand: I_t = dt · Σ_{s<t} e_p(s), from the observed errors themselves (I_0 = 0).
+    want = np.concatenate([np.zeros((1, 3)), cfg.dt * np.cumsum(obs[:-1, 0:3], axis=0)])
+    np.testing.assert_allclose(obs[:, 34:37], want, rtol=1e-4, atol=1e-7)
+    # ... which is the integral Lee keeps in its own state (after the step's update: I_{t+1}).
+    np.testing.assert_allclose(np.asarray(lee_integral)[:-1], obs[1:, 34:37], rtol=1e-5, atol=1e-8)
+
+
+def test_quadrotor_study_verdicts_and_report():
+    from experiments.studies import quadrotor as study
+    from experiments.studies.quadrotor_report import render
+
+    def s(rmse, crashes=0):
+        return {"position": {"rmse": {"overall": rmse, "x": rmse, "y": rmse, "z": rmse},
+                             "mae": {"overall": rmse, "x": rmse, "y": rmse, "z": rmse}},
+                "crashes": crashes, "episodes": 1}
+
+    refs = ("hover", "circle", "helix", "figure8_slow", "figure8", "figure8_agile")
+    lee = {r: [s(0.010)] for r in refs}
+    good = {**{r: [s(0.005), s(0.006)] for r in refs}, "figure8_slow": [s(0.0119), s(0.012)]}
+    bad = {**good, "figure8_agile": [s(0.005), s(0.004, crashes=1)]}
+    scores = {c: {"Lee (re-tuned gains)": lee, "Lee (firmware gains)": lee, "good": good, "bad": bad}
+              for c in ("nominal", "randomized")}
+    verdict = study.acceptance(scores)
+    assert all(verdict["good"].values())  # 0.012 <= 1.2 x 0.010 on the slow one
+    assert not verdict["bad"]["nominal: agile < Lee"] and verdict["bad"]["nominal: slow <= 1.2 x Lee"]
+    args = study.Args(seeds=2)
+    data = {"args": study.args_dict(args), "scores": scores, "acceptance": {"Lee (re-tuned gains)": verdict},
+            "runs": {"nominal": {"td3_bc": {"dirs": ["a", "b"], "timing": {"compile": 1, "run": 2}}}}}
+    text = render(data)
+    assert "| good | 5.50 (6.00) |" in text and "**1/2 crashed**" in text
+    assert "- bad against Lee (re-tuned gains): NOT met: nominal: agile < Lee" in text
+    assert study.train_config(args, "randomized", "td3_bc").env.mass_spread == 0.1
+    with pytest.raises(ValueError, match="vehicles"):
+        study.train_env(args, "heavy")

@@ -340,7 +340,7 @@ def test_presets_and_overrides():
     assert quick.studies == {} and make_plan(Options(preset="smoke")).studies == {}
     paper = make_plan(Options(preset="paper"))
     assert paper.expert["spec"] == "trained"
-    assert list(paper.studies) == ["general_tracker", "ablation", "learner"]  # at the studies' own sizes
+    assert list(paper.studies) == ["general_tracker", "ablation", "learner", "quadrotor"]  # at the studies' own sizes
     assert paper.studies["ablation"]["seeds"] == 4 and paper.studies["general_tracker"]["bc_steps"] == 60000
     assert make_plan(Options(preset="paper", studies=())).studies == {}
     assert list(make_plan(Options(studies=("ablation", "general_tracker", "ablation"))).studies) == [

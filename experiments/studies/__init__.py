@@ -31,6 +31,7 @@ REGISTRY: dict[str, str] = {
     "general_tracker": "experiments.studies.general_tracker",
     "ablation": "experiments.studies.ablation",
     "learner": "experiments.studies.learner",
+    "quadrotor": "experiments.studies.quadrotor",
 }
 """Study name → its module (imported when needed: a study's imports are its own)."""
 

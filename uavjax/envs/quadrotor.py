@@ -80,13 +80,16 @@ PRIVILEGED_LAYOUT: dict[str, slice] = {
 
 
 def actor_observation_size(config: QuadrotorConfig) -> int:
-    return PREVIEW_START + 3 * len(config.preview_steps)
+    return PREVIEW_START + 3 * len(config.preview_steps) + (3 if config.integral_observation else 0)
 
 
 def observation_layout(config: QuadrotorConfig) -> dict[str, slice]:
     """Name → slice of every group of the observation of ``config`` (see the module docstring)."""
     n = actor_observation_size(config)
-    out = {**BASE_OBSERVATION_LAYOUT, "preview": slice(PREVIEW_START, n)}
+    end = PREVIEW_START + 3 * len(config.preview_steps)
+    out = {**BASE_OBSERVATION_LAYOUT, "preview": slice(PREVIEW_START, end)}
+    if config.integral_observation:
+        out["position_error_integral"] = slice(end, n)
     if config.privileged_observation:
         out.update({f"privileged_{k}": slice(n + s.start, n + s.stop)
                     for k, s in PRIVILEGED_LAYOUT.items()})
@@ -101,6 +104,8 @@ def observation_scale(config: QuadrotorConfig) -> tuple[float, ...]:
     scale = [0.1] * 3 + [0.5] * 3 + [1.0] * 9 + [2.0] * 3 + [1.0] * 4
     for t in config.preview_times:
         scale += [2.0 * t] * 3
+    if config.integral_observation:  # 1 cm held for 1 s
+        scale += [0.01] * 3
     assert len(scale) == actor_observation_size(config)
     return tuple(scale)
 
@@ -207,12 +212,16 @@ class QuadrotorEnv(Env):
             "params": params,
             "force": force,
         }
+        if cfg.integral_observation:
+            info["position_integral"] = jnp.zeros(3, jnp.float32)
         # Vector operations here, not the step's per-component form: a reset runs once per episode.
         parts = [physical.position - target.position, physical.velocity - target.velocity,
                  qd.rotation_matrix(physical.quaternion).reshape(-1), physical.body_rate, last_action]
         if cfg.preview_steps:
             parts.append(qref.preview_offsets(reference, jnp.float32(0.0), cfg.preview_times,
                                               basis).reshape(-1))
+        if cfg.integral_observation:
+            parts.append(info["position_integral"])
         obs = jnp.concatenate(parts + self._privileged(physical.thrust, params, force))
         return State(pipeline_state=physical, obs=obs, reward=zero, done=zero,
                      metrics={"position_error": jnp.linalg.norm(physical.position - target.position),
@@ -291,8 +300,13 @@ class QuadrotorEnv(Env):
         crashed = jnp.logical_or(dist2 > cfg.max_position_error ** 2, y[2] < cfg.ground_height)
         crashed = crashed.astype(jnp.float32)
         time_up = (next_step >= cfg.episode_steps).astype(jnp.float32)
-        obs = self._observation(e_p + e_v + list(r) + list(y[10:13]) + list(u_parts)
-                                + [x for offset in preview for x in offset], y, params,
+        scalars = (e_p + e_v + list(r) + list(y[10:13]) + list(u_parts)
+                   + [x for offset in preview for x in offset])
+        integral = None
+        if cfg.integral_observation:  # Lee's own integrator: Σ dt·e_p of the observations so far
+            integral = info["position_integral"] + cfg.dt * state.obs[0:3]
+            scalars += [integral[0], integral[1], integral[2]]
+        obs = self._observation(scalars, y, params,
                                 jnp.zeros(3, jnp.float32) if force is None else force)
         new_info = {
             **info,
@@ -305,6 +319,8 @@ class QuadrotorEnv(Env):
             "last_action": u,
             "force": next_force,
         }
+        if integral is not None:
+            new_info["position_integral"] = integral
         return state.replace(
             pipeline_state=qd.QuadState.from_components(y),
             obs=obs,

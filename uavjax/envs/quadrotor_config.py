@@ -80,6 +80,10 @@ class QuadrotorConfig:
       privileged_observation: append the critic's extras (true motor thrusts, the drawn parameters,
         the external force; ``PRIVILEGED_LAYOUT``) to the observation. An actor reads the first
         ``ACTOR_OBSERVATION_SIZE`` numbers only.
+      integral_observation: append the integral of the position error, ``dt·Σ_{s<t} e_p(s)`` over
+        the episode's observations so far (m s; 0 at reset), to the actor's observation: exactly
+        the integral Lee's controller keeps in its own state, so that a policy reading the
+        observation can hold a mass or thrust error out as Lee's integral term does.
     """
 
     dt: float = 0.01
@@ -117,6 +121,7 @@ class QuadrotorConfig:
     max_position_error: float = 1.0
     ground_height: float = 0.0
     privileged_observation: bool = False
+    integral_observation: bool = False
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
@@ -187,8 +192,8 @@ class QuadrotorConfig:
             ok = ok and (name != "inertia" or all(v > 0 for v in value))
             _check(ok, name, value, allowed)
             set_(name, tuple(float(v) for v in value))
-        _check(isinstance(self.privileged_observation, bool), "privileged_observation",
-               self.privileged_observation, "True or False")
+        for name in ("privileged_observation", "integral_observation"):
+            _check(isinstance(getattr(self, name), bool), name, getattr(self, name), "True or False")
         hover_thrust = self.mass * self.gravity / qd.NUM_MOTORS
         _check(self.max_thrust > hover_thrust, "max_thrust", self.max_thrust,
                f"> the hover thrust m g / 4 = {hover_thrust:.4g} N (else the vehicle cannot fly)")

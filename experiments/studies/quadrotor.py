@@ -1,0 +1,266 @@
+"""Learned policies on the rigid-body quadrotor against Lee's geometric controller (issue 14).
+``python -m experiments.studies.quadrotor [--out runs/quadrotor]``
+
+1. Training, per vehicle condition (``--vehicles``: ``nominal``, the Crazyflie defaults;
+   ``randomized``, the ``quadrotor_randomized`` spreads and force noise drawn per episode): each
+   algorithm of ``--algorithms`` trained by :func:`uavjax.runner.run_training` on :func:`train_env`
+   (references drawn per episode from the training distribution, random starts around them; the
+   run's own evaluation is the agile figure-8, period 3 s), ``OUT/<vehicle>/<algorithm>/seed_<i>/``.
+   BC agents clone Lee's controller with the re-tuned gains (``--expert``, observation mode:
+   it reads nothing but the observation), collected on the same task (``OUT/<vehicle>/expert.npz``),
+   and continue online with the conservative settings of :data:`BC_ONLINE` (measured in
+   ``docs/quadrotor.md``); the others learn from scratch under their defaults.
+2. Scores (:func:`uavjax.quadrotor_evaluation.evaluate_references`): every evaluation reference
+   (``EVALUATION_REFERENCES``: hover, circle, helix, figure-8 slow/4 s/agile, ramped in from rest
+   over 3 s), 10-s episodes started on the reference, for every seed's policy and for Lee with the
+   firmware's and the re-tuned gains (observation mode), on the nominal vehicle (1 episode: it is
+   deterministic) and the randomised one (``--eval-episodes`` draws, the same for every row).
+   Position RMSE and MAE per axis and overall (the mean of the axes), crashes; errors are averaged
+   over the episodes that did not crash.
+3. ``OUT/quadrotor.json`` (data, arguments under ``args``), ``OUT/quadrotor.md`` (tables and the
+   acceptance read-out: every seed below Lee's RMSE on the agile figure-8, nominal and randomised,
+   and within 1.2x of Lee on the slow one), ``OUT/quadrotor_track.png`` (the agile figure-8 flown by
+   the best policy and by Lee, and their position errors over time).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from experiments.studies import args_dict
+from uavjax.io import atomic_write, write_json
+
+NAME = "quadrotor"
+VEHICLES = ("nominal", "randomized")
+AGILE, SLOW = "figure8_agile", "figure8_slow"
+BC_ONLINE = dict(bc_regularisation="td3bc", td3bc_alpha=0.1, actor_lr=1e-5, actor_freeze_steps=2000,
+                 exploration_noise=0.05, exploration_noise_min=0.01, target_noise=0.02,
+                 target_noise_clip=0.05)
+"""The BC agents' online phase: TD3+BC with a small Q weight and a slow actor, small exploration. The
+stable recipe's Q-filtered phase with its noise took the clone of Lee from 2 mm to 1-5 cm and crashes
+(docs/quadrotor.md, "Learning")."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    """The quadrotor study's arguments (the defaults are the measured study)."""
+
+    seeds: int = 4
+    """seeds per algorithm, trained side by side"""
+    algorithms: tuple[str, ...] = ("td3_bc", "td3")
+    """algorithms trained per vehicle condition (BC agents clone --expert)"""
+    vehicles: tuple[str, ...] = VEHICLES
+    """training conditions: nominal, randomized"""
+    bc_episodes: int = 256
+    """online episodes (10 s) per seed of the BC agents"""
+    scratch_episodes: int = 1024
+    """episodes per seed of the agents trained from scratch"""
+    num_envs: int = 32
+    """environments per seed"""
+    episode_steps: int = 1000
+    """steps (10 ms) per training episode"""
+    bc_steps: int = 20000
+    """behaviour-cloning updates"""
+    warmup_steps: int = 200
+    """lockstep steps collected before the first update"""
+    batch_size: int = 256
+    """transitions per gradient update (and per BC update)"""
+    actor_hidden: tuple[int, ...] = (64, 64)
+    """the actor's layer sizes"""
+    critic_hidden: tuple[int, ...] = (64, 64)
+    """the critics' layer sizes"""
+    expert: str = "lee"
+    """the cloned controller: lee (re-tuned gains) or lee_firmware"""
+    expert_episodes: int = 128
+    """expert episodes (half on the reference, half from random starts)"""
+    expert_noise: float = 0.05
+    """std of the expert's Gaussian execution noise (normalised motor command); labels stay clean"""
+    integral_observation: bool = False
+    """append the position error's integral to the observation (QuadrotorConfig.integral_observation:
+    Lee's own integrator, so that the clone can act on it as Lee does); measured in docs/quadrotor.md:
+    it helps the randomised vehicle's slow references and costs crashes on the agile figure-8"""
+    eval_episodes: int = 16
+    """randomised-vehicle episodes per reference"""
+    eval_steps: int = 1000
+    """steps (10 ms) per evaluation episode"""
+
+
+def train_env(args: Args, vehicle: str):
+    """The training task of ``vehicle``: drawn references, random starts, the agile figure-8 as the
+    run's own evaluation."""
+    from uavjax.envs.quadrotor_config import RANDOMIZED_OVERRIDES, QuadrotorConfig
+
+    if vehicle not in VEHICLES:
+        from uavjax.errors import UsageError
+
+        raise UsageError(f"--vehicles: {vehicle!r} is unknown; allowed {VEHICLES}")
+    extra = RANDOMIZED_OVERRIDES if vehicle == "randomized" else {}
+    return QuadrotorConfig(reference_distribution="train", initial_state="random", trajectory="figure8",
+                           trajectory_params={"period": 3.0, "ramp": 3.0}, episode_steps=args.episode_steps,
+                           integral_observation=args.integral_observation, **extra)
+
+
+def train_config(args: Args, vehicle: str, algorithm: str):
+    from uavjax.config import TrainConfig
+
+    bc = algorithm.endswith("_bc")
+    return TrainConfig(algorithm=algorithm, env=train_env(args, vehicle), num_envs=args.num_envs,
+                       episodes=args.bc_episodes if bc else args.scratch_episodes, bc_steps=args.bc_steps,
+                       warmup_steps=args.warmup_steps, batch_size=args.batch_size,
+                       bc_batch_size=args.batch_size, actor_hidden=tuple(args.actor_hidden),
+                       critic_hidden=tuple(args.critic_hidden), **(BC_ONLINE if bc else {}))
+
+
+def describe(args: Args) -> str:
+    return (f"study quadrotor: {', '.join(args.algorithms)} x {args.seeds} seeds on the "
+            f"{' and '.join(args.vehicles)} quadrotor, against Lee's controller")
+
+
+def _expert(args: Args, env, path: Path, log):
+    from uavjax import experts
+
+    wanted = {"source": args.expert, "num_episodes": args.expert_episodes,
+              "execution_noise_std": args.expert_noise, "seed": 0, "env": env.to_dict()}
+    t = time.perf_counter()
+    data, reused = experts.load_or_build(path, wanted, lambda: experts.build(
+        env, [experts.controller_expert(args.expert, env)], args.expert_episodes,
+        execution_noise_std=args.expert_noise, description=experts.QUADROTOR_EXPERTS[args.expert]))
+    log(f"[quadrotor] expert: reusing {path}" if reused else
+        f"[quadrotor] expert: {args.expert_episodes} episodes in {time.perf_counter() - t:.0f} s -> {path}")
+    return data
+
+
+def train(args: Args, out: Path, *, resume: bool, overwrite: bool, log) -> dict:
+    """Every (vehicle, algorithm) run; returns ``{vehicle: {algorithm: {"dirs", "timing"}}}``."""
+    from uavjax.runner import run_training
+
+    runs: dict = {}
+    for vehicle in args.vehicles:
+        runs[vehicle] = {}
+        for algorithm in args.algorithms:
+            config = train_config(args, vehicle, algorithm)
+            expert = _expert(args, config.env, out / vehicle / "expert.npz", log) if config.uses_bc else None
+            log(f"[quadrotor] training {algorithm} on the {vehicle} vehicle: {args.seeds} seeds x "
+                f"{config.episodes} episodes")
+            t = time.perf_counter()
+            result = run_training(config, args.seeds, out / vehicle, expert=expert, resume=resume,
+                                  overwrite=overwrite, checkpoint_interval=60.0)
+            runs[vehicle][algorithm] = {
+                "dirs": [str(d) for d in result.seed_dirs],
+                "timing": {"compile": result.compile_seconds, "run": result.run_seconds,
+                           "this_call": time.perf_counter() - t}}
+    return runs
+
+
+def score(args: Args, runs: dict, log) -> dict:
+    """``{condition: {row: {reference: [summary per seed]}}}`` for the trained policies and Lee."""
+    import uavjax
+    from uavjax import quadrotor_evaluation as qe
+    from uavjax.envs import QuadrotorEnv
+    from uavjax.envs import quadrotor_references as qref
+    from uavjax.envs.quadrotor_config import RANDOMIZED_OVERRIDES
+    from uavjax.quadrotor_control import FIRMWARE_GAINS, TUNED_GAINS, lee_controller
+
+    refs = qref.evaluation_references()
+    rows = {"Lee (firmware gains)": [lambda env: (lambda r: lee_controller(env, "observation", FIRMWARE_GAINS))],
+            "Lee (re-tuned gains)": [lambda env: (lambda r: lee_controller(env, "observation", TUNED_GAINS))]}
+    base = None
+    for vehicle, by_alg in runs.items():
+        for algorithm, run in by_alg.items():
+            policies = [uavjax.load_policy(d) for d in run["dirs"]]
+            base = policies[0].env_config
+            rows[f"{algorithm} ({vehicle}-trained)"] = [
+                (lambda env, p=p: (lambda r: p.functional())) for p in policies]
+    base = base.nominal().replace(reference_distribution="train", initial_state="reference",
+                                  episode_steps=args.eval_steps)
+    out = {}
+    for condition, over, n in (("nominal", {}, 1), ("randomized", RANDOMIZED_OVERRIDES, args.eval_episodes)):
+        env = QuadrotorEnv(base.replace(**over))
+        out[condition] = {}
+        for row, makers in rows.items():
+            t = time.perf_counter()
+            per_seed = [qe.evaluate_references(env, make(env), refs, num_episodes=n) for make in makers]
+            out[condition][row] = {name: [s[name] for s in per_seed] for name in refs}
+            log(f"[quadrotor] scored {row} on the {condition} vehicle in {time.perf_counter() - t:.0f} s")
+    return out
+
+
+def acceptance(scores: dict, lee: str = "Lee (re-tuned gains)") -> dict:
+    """Per trained row: whether every seed's overall RMSE is below ``lee``'s on the agile figure-8
+    (nominal and randomised, no crash) and within 1.2x of it on the slow one."""
+    out = {}
+    rmse = lambda s: s["position"]["rmse"]["overall"] if not s["crashes"] else float("inf")  # noqa: E731
+    for row in scores["nominal"]:
+        if row.startswith("Lee"):
+            continue
+        checks = {}
+        for condition in scores:
+            ref_agile, ref_slow = (rmse(scores[condition][lee][r][0]) for r in (AGILE, SLOW))
+            agile = [rmse(s) for s in scores[condition][row][AGILE]]
+            slow = [rmse(s) for s in scores[condition][row][SLOW]]
+            checks[f"{condition}: agile < Lee"] = all(a < ref_agile for a in agile)
+            checks[f"{condition}: slow <= 1.2 x Lee"] = all(s <= 1.2 * ref_slow for s in slow)
+        out[row] = checks
+    return out
+
+
+def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, log=print) -> dict:
+    """Train, score and report into ``out`` (see the module docstring); returns the JSON data."""
+    out = Path(out)
+    runs = train(args, out, resume=resume, overwrite=overwrite, log=log)
+    scores = score(args, runs, log)
+    data = json.loads(json.dumps({
+        "args": args_dict(args), "runs": runs, "scores": scores,
+        "acceptance": {lee: acceptance(scores, lee) for lee in ("Lee (firmware gains)", "Lee (re-tuned gains)")},
+        "configs": {v: {a: train_config(args, v, a).to_dict() for a in args.algorithms} for v in args.vehicles},
+    }, default=str))
+    from experiments.studies.quadrotor_report import figure, render
+
+    figure(args, runs, out / "quadrotor_track.png")
+    atomic_write(out / "quadrotor.md", render(data))
+    write_json(out / "quadrotor.json", data)
+    return data
+
+
+def section(data: dict) -> str:
+    from experiments.studies.quadrotor_report import render
+
+    return "## Extra study: the rigid-body quadrotor against Lee's controller\n\n" + render(data)
+
+
+@dataclasses.dataclass(kw_only=True)
+class Options:
+    """Train TD3-family policies on the quadrotor and score them against Lee's controller."""
+
+    out: Path = Path("runs/quadrotor")
+    """output directory (expert data, training, results)"""
+    resume: bool = True
+    """continue trainings from their latest checkpoints (--no-resume starts over)"""
+    overwrite: bool = False
+    """replace trainings of other settings found in OUT"""
+    args: Annotated[Args, tyro.conf.arg(name="")] = dataclasses.field(default_factory=Args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from experiments.cli import run_main
+
+    def body(options: Options) -> int:
+        data = run(options.args, options.out, resume=options.resume, overwrite=options.overwrite,
+                   log=lambda s: print(s, file=sys.stderr))
+        from experiments.studies.quadrotor_report import render
+
+        print(render(data))
+        return 0
+
+    return run_main(Options, argv, body, prog="python -m experiments.studies.quadrotor",
+                    description=__doc__)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
