@@ -13,6 +13,10 @@ The rows, the evaluation and what is written (``DIR/eval/<condition-name>/``: ``
 ``episodes.npz``, ``tables.md`` and four PNG figures) are :func:`uavjax.suite.evaluate_condition`'s;
 an evaluation whose inputs (condition, policies) have not changed is not recomputed (``--force``
 recomputes it). ``--matrix`` runs :mod:`experiments.matrix` instead.
+
+A run of the quadrotor task (``experiments.train --task quadrotor``) is scored instead on every
+quadrotor evaluation reference beside Lee's controller, nominal and randomised vehicle
+(``--noise-seeds`` randomised episodes per reference, default 16): ``DIR/eval/quadrotor/``.
 """
 from __future__ import annotations
 
@@ -79,6 +83,8 @@ def evaluate(options: Options) -> int:
     policies = discover_policies(run_dir, options.algorithms)
     if not policies:
         raise UsageError(f"no trained policies under {run_dir} (expected <algorithm>/seed_<i>/policy/)")
+    if _task(policies) == "quadrotor":
+        return evaluate_quadrotor(options, policies)
     cond = condition_from_options(options, training_env(run_dir, policies))
     print(f"[evaluate] {cond.name}: {cond.label}", file=sys.stderr)
     result, out = evaluate_condition(run_dir, cond, options.algorithms, force=options.force,
@@ -87,6 +93,36 @@ def evaluate(options: Options) -> int:
     atomic_write(out / "tables.md", text)
     if options.figures:
         report.condition_figures(result, load_episodes(out), out, prefix="")
+    print(text)
+    print(f"[evaluate] written to {out}", file=sys.stderr)
+    return 0
+
+
+def _task(policies: dict) -> str:
+    import json
+
+    first = next(iter(policies.values()))[0]
+    return json.loads((first / "policy.json").read_text())["train_config"].get("task", "paper")
+
+
+def evaluate_quadrotor(options: Options, policies: dict) -> int:
+    """A quadrotor run: its policies and Lee's controller (both gain sets) on every evaluation
+    reference, nominal and randomised vehicle (:func:`experiments.studies.quadrotor.score_policies`);
+    ``DIR/eval/quadrotor/scores.json`` and ``tables.md``. The paper task's condition flags do not apply."""
+    from experiments.studies.quadrotor import score_policies
+    from experiments.studies.quadrotor_report import tables
+    from uavjax.io import atomic_write, write_json
+
+    if given(options.env, "--"):
+        raise UsageError("the --EnvConfig flags set a condition of the paper's task; a quadrotor run is "
+                         "scored on its evaluation references, nominal and randomised")
+    episodes = options.noise_seeds or 16
+    scores = score_policies(policies, eval_episodes=episodes, log=lambda s: print(s, file=sys.stderr))
+    out = options.run / "eval" / "quadrotor"
+    out.mkdir(parents=True, exist_ok=True)
+    text = tables({"args": {"eval_episodes": episodes}, "scores": scores})
+    atomic_write(out / "tables.md", text)
+    write_json(out / "scores.json", scores)
     print(text)
     print(f"[evaluate] written to {out}", file=sys.stderr)
     return 0

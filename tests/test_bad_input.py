@@ -90,7 +90,8 @@ CONFIG_CASES = {
                              "TrainConfig.critic_input = 'shared' is invalid: allowed one of "
                              "('own', 'actor_features')"),
     "env not an EnvConfig": (lambda: TrainConfig(env={"dt": 0.1}),
-                             "TrainConfig.env = {'dt': 0.1} is invalid: allowed an EnvConfig"),
+                             "TrainConfig.env = {'dt': 0.1} is invalid: allowed an env config of a task "
+                             "(EnvConfig, QuadrotorConfig)"),
     "dt 0": (lambda: EnvConfig(dt=0), "EnvConfig.dt = 0.0 is invalid: allowed dt > 0 (seconds)"),
     "unknown trajectory": (lambda: EnvConfig(trajectory="lemniscate"),
                            "EnvConfig.trajectory = 'lemniscate' is invalid: allowed a registered "
@@ -351,12 +352,19 @@ def test_expert_that_is_not_an_npz_is_refused(tmp_path):
 
 
 def test_expert_of_the_wrong_shape_is_refused(tmp_path):
-    obs, actions = np.zeros((2, 10, 14), np.float32), np.zeros((2, 10, 6), np.float32)
+    obs, actions = np.zeros((2, 10, 15), np.float32), np.zeros((2, 9, 6), np.float32)
     path = _write_npz(tmp_path / "e.npz", obs, actions,
                       {"format_version": 1, "sha256": experts._digest(obs, actions)})
-    with pytest.raises(ValueError, match=r"expected observations \[M, N, 15\] and actions \[M, N, 6\], "
-                                         r"got \(2, 10, 14\) and \(2, 10, 6\)"):
+    with pytest.raises(ValueError, match=r"expected observations \[M, N, obs\] and actions \[M, N, A\], "
+                                         r"got \(2, 10, 15\) and \(2, 9, 6\)"):
         experts.load(path)
+    # A well-formed dataset of another task's sizes is refused by the run that would clone it.
+    from uavjax.runner import _prepare_expert
+
+    other = experts.ExpertDataset(np.zeros((2, 10, 14), np.float32), np.zeros((2, 10, 6), np.float32))
+    with pytest.raises(ValueError, match=r"observations of 14 and actions of 6 numbers; the paper task "
+                                         r"of this config has 15 and 6"):
+        _prepare_expert(TrainConfig(algorithm="td3_bc"), other)
 
 
 def test_expert_of_another_format_version_is_refused(tmp_path):

@@ -160,9 +160,19 @@ def train(args: Args, out: Path, *, resume: bool, overwrite: bool, log) -> dict:
 
 def score(args: Args, runs: dict, log) -> dict:
     """``{condition: {row: {reference: [summary per seed]}}}`` for the trained policies and Lee."""
+    dirs = {f"{algorithm} ({vehicle}-trained)": run["dirs"]
+            for vehicle, by_alg in runs.items() for algorithm, run in by_alg.items()}
+    return score_policies(dirs, args.eval_steps, args.eval_episodes, log)
+
+
+def score_policies(dirs: dict, eval_steps: int = 1000, eval_episodes: int = 16, log=print) -> dict:
+    """Lee with both gain sets and the saved policies ``{row label: [policy or seed dir, ...]}`` on
+    every evaluation reference, nominal (1 episode) and randomised vehicle (``eval_episodes``, the
+    same draws for every row): ``{condition: {row: {reference: [summary per policy]}}}``. The task's
+    observation options (previews, integral) are those the policies were trained with."""
     import uavjax
     from uavjax import quadrotor_evaluation as qe
-    from uavjax.envs import QuadrotorEnv
+    from uavjax.envs import QuadrotorConfig, QuadrotorEnv
     from uavjax.envs import quadrotor_references as qref
     from uavjax.envs.quadrotor_config import RANDOMIZED_OVERRIDES
     from uavjax.quadrotor_control import FIRMWARE_GAINS, TUNED_GAINS, lee_controller
@@ -170,17 +180,19 @@ def score(args: Args, runs: dict, log) -> dict:
     refs = qref.evaluation_references()
     rows = {"Lee (firmware gains)": [lambda env: (lambda r: lee_controller(env, "observation", FIRMWARE_GAINS))],
             "Lee (re-tuned gains)": [lambda env: (lambda r: lee_controller(env, "observation", TUNED_GAINS))]}
-    base = None
-    for vehicle, by_alg in runs.items():
-        for algorithm, run in by_alg.items():
-            policies = [uavjax.load_policy(d) for d in run["dirs"]]
-            base = policies[0].env_config
-            rows[f"{algorithm} ({vehicle}-trained)"] = [
-                (lambda env, p=p: (lambda r: p.functional())) for p in policies]
-    base = base.nominal().replace(reference_distribution="train", initial_state="reference",
-                                  episode_steps=args.eval_steps)
+    bases = set()
+    for label, paths in dirs.items():
+        policies = [uavjax.load_policy(d) for d in paths]
+        bases |= {p.env_config.nominal().replace(trajectory="figure8", trajectory_params=(),
+                                                 reference_distribution="train", initial_state="reference",
+                                                 episode_steps=eval_steps) for p in policies}
+        rows[label] = [(lambda env, p=p: (lambda r: p.functional())) for p in policies]
+    if len(bases) > 1:
+        raise ValueError("the policies were trained with different observations or step sizes; score "
+                         "them apart")
+    base = bases.pop() if bases else QuadrotorConfig(reference_distribution="train", episode_steps=eval_steps)
     out = {}
-    for condition, over, n in (("nominal", {}, 1), ("randomized", RANDOMIZED_OVERRIDES, args.eval_episodes)):
+    for condition, over, n in (("nominal", {}, 1), ("randomized", RANDOMIZED_OVERRIDES, eval_episodes)):
         env = QuadrotorEnv(base.replace(**over))
         out[condition] = {}
         for row, makers in rows.items():
@@ -222,6 +234,7 @@ def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, 
     }, default=str))
     from experiments.studies.quadrotor_report import figure, render
 
+    out.mkdir(parents=True, exist_ok=True)
     figure(args, runs, out / "quadrotor_track.png")
     atomic_write(out / "quadrotor.md", render(data))
     write_json(out / "quadrotor.json", data)
