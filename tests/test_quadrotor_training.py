@@ -248,3 +248,25 @@ def test_quadrotor_study_verdicts_and_report():
     assert study.train_config(args, "randomized", "td3_bc").env.mass_spread == 0.1
     with pytest.raises(ValueError, match="vehicles"):
         study.train_env(args, "heavy")
+
+
+def test_training_families_restrict_the_drawn_references():
+    from uavjax.envs import quadrotor_references as qref
+
+    keys = jax.random.split(jax.random.PRNGKey(7), 64)
+    eight = jax.vmap(lambda k: qref.sample_training(k, ("figure8",)))(keys)
+    # The lemniscate (a sin wt, (a/2) sin 2wt, 0): y at twice x's rate, no z motion.
+    np.testing.assert_allclose(np.asarray(eight.rate[:, 1]), 2 * np.asarray(eight.rate[:, 0]), rtol=1e-6)
+    assert np.all(np.asarray(eight.amplitude[:, 2]) == 0) and np.all(np.asarray(eight.amplitude[:, 0]) > 0)
+    hover = jax.vmap(lambda k: qref.sample_training(k, ("hover",)))(keys)
+    assert np.all(np.asarray(hover.amplitude) == 0)
+    both = jax.vmap(lambda k: qref.sample_training(k, ("hover", "figure8")))(keys)
+    moving = np.asarray(both.amplitude[:, 0]) > 0
+    assert 16 < moving.sum() < 48  # about half of 64 each
+    env = quad.QuadrotorEnv(ENV.replace(training_families=("figure8",)))
+    ref = jax.vmap(env.reset)(keys[:8]).info["reference"]
+    np.testing.assert_allclose(np.asarray(ref.rate[:, 1]), 2 * np.asarray(ref.rate[:, 0]), rtol=1e-6)
+    with pytest.raises(ConfigError, match="training_families"):
+        ENV.replace(training_families=("spiral",))
+    with pytest.raises(ConfigError, match="training_families"):
+        ENV.replace(training_families=())

@@ -81,6 +81,8 @@ class Args:
     """expert episodes (half on the reference, half from random starts)"""
     expert_noise: float = 0.05
     """std of the expert's Gaussian execution noise (normalised motor command); labels stay clean"""
+    training_families: tuple[str, ...] = ()
+    """reference families drawn in training (QuadrotorConfig.training_families; empty: all four)"""
     integral_observation: bool = False
     """append the position error's integral to the observation (QuadrotorConfig.integral_observation:
     Lee's own integrator, so that the clone can act on it as Lee does); measured in docs/quadrotor.md:
@@ -103,7 +105,9 @@ def train_env(args: Args, vehicle: str):
     extra = RANDOMIZED_OVERRIDES if vehicle == "randomized" else {}
     return QuadrotorConfig(reference_distribution="train", initial_state="random", trajectory="figure8",
                            trajectory_params={"period": 3.0, "ramp": 3.0}, episode_steps=args.episode_steps,
-                           integral_observation=args.integral_observation, **extra)
+                           integral_observation=args.integral_observation,
+                           **({"training_families": tuple(args.training_families)} if args.training_families else {}),
+                           **extra)
 
 
 def train_config(args: Args, vehicle: str, algorithm: str):

@@ -181,7 +181,8 @@ class QuadrotorEnv(Env):
         """Start an episode: draw the reference (``reference_distribution``), the vehicle's parameters
         (the spreads), the start (``initial_state``) and the noise force's first value."""
         ref_key, param_key, init_key, noise_key = jax.random.split(rng, 4)
-        reference = (qref.sample_training(ref_key) if self.config.reference_distribution == "train"
+        reference = (qref.sample_training(ref_key, self.config.training_families)
+                     if self.config.reference_distribution == "train"
                      else self._reference)
         params = self.sample_params(param_key)
         physical = self.initial_state(init_key, reference, params)

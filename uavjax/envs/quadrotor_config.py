@@ -37,6 +37,7 @@ class QuadrotorConfig:
       trajectory_params: overrides of that family's parameters (mapping or ``(name, value)`` pairs).
       reference_distribution: ``"none"`` (the reference above) or ``"train"`` (family and parameters
         drawn at every reset from ``TRAINING_DISTRIBUTION``; ``trajectory`` is then ignored).
+      training_families: the families ``"train"`` draws from, uniformly (default: all four).
       preview_steps: look-ahead times of the observation's reference offsets, in steps (≥ 1).
 
     Vehicle, nominal values (Crazyflie 2.x; sources in :mod:`uavjax.envs.quadrotor_dynamics`). The
@@ -92,6 +93,7 @@ class QuadrotorConfig:
     trajectory: str = "figure8"
     trajectory_params: Any = ()
     reference_distribution: str = "none"
+    training_families: tuple[str, ...] = qref.FAMILIES
     preview_steps: tuple[int, ...] = (5, 10, 20, 30)
     mass: float = qd.MASS
     inertia: tuple[float, float, float] = qd.INERTIA
@@ -143,6 +145,11 @@ class QuadrotorConfig:
         except ValueError as e:
             _check(False, "trajectory_params", dict(params), f"the parameters of "
                    f"{self.trajectory!r} in range ({e})")
+        families = self.training_families
+        ok = (isinstance(families, (tuple, list)) and len(families) > 0 and len(set(families)) == len(families)
+              and all(f in qref.FAMILIES for f in families))
+        _check(ok, "training_families", families, f"a non-empty tuple of distinct names of {qref.FAMILIES}")
+        set_("training_families", tuple(families))
         _check(self.reference_distribution in REFERENCE_DISTRIBUTIONS, "reference_distribution",
                self.reference_distribution, f"one of {REFERENCE_DISTRIBUTIONS}")
         _check(self.initial_state in INITIAL_STATES, "initial_state", self.initial_state,

@@ -270,15 +270,17 @@ def evaluation_references(steady: bool = False) -> dict[str, Harmonic]:
     return out
 
 
-def sample_training(key: jax.Array) -> Harmonic:
-    """One reference drawn from :data:`TRAINING_DISTRIBUTION`: the family uniformly, then each of its
-    parameters uniformly; returns its coefficients (a select over the four families' draws).
+def sample_training(key: jax.Array, families: tuple[str, ...] = FAMILIES) -> Harmonic:
+    """One reference drawn from :data:`TRAINING_DISTRIBUTION`: the family uniformly among
+    ``families`` (default: all), then each of its parameters uniformly; returns its coefficients (a
+    select over the families' draws).
 
     All the numbers come from one ``jax.random.uniform`` call (one random-bits kernel to compile,
-    not one per parameter)."""
+    not one per parameter); its layout does not depend on ``families``."""
     sizes = [len(TRAINING_DISTRIBUTION[name]) for name in FAMILIES]
     u = jax.random.uniform(key, (2 + sum(sizes),))
-    index = jnp.minimum(jnp.floor(u[0] * len(FAMILIES)), len(FAMILIES) - 1).astype(jnp.int32)
+    chosen = jnp.minimum(jnp.floor(u[0] * len(families)), len(families) - 1).astype(jnp.int32)
+    index = jnp.asarray([FAMILIES.index(f) for f in families], jnp.int32)[chosen]
     ramped = u[1] >= NO_RAMP_PROBABILITY
     out, offset = None, 2
     for i, (name, size) in enumerate(zip(FAMILIES, sizes)):
