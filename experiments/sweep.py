@@ -52,7 +52,9 @@ if __name__ == "__main__":  # before jax starts its backend; XLA_FLAGS of your o
 import dataclasses
 import sys
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
+
+import tyro
 
 from experiments import studies as studies_registry
 from experiments.cli import check_devices, run_main
@@ -111,6 +113,11 @@ class Options:
     """XLA CPU devices each training's seeds are split over (default: one per core)"""
     figures: bool = True
     """write the PNG figures"""
+    grid: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """a hyperparameter grid axis FIELD=V1,V2,... (repeatable; a Hyperparams field): every algorithm
+    trains all combinations x the seeds in one program (DIR/<algorithm>/<run id>/, with
+    grid_ranking.md); the best point by mean training-task position MAE is copied to
+    DIR/<algorithm>/seed_<i>/ and is what the experiments and the report use"""
     train: TrainFlags = dataclasses.field(default_factory=TrainFlags)
     """TrainConfig fields for every algorithm"""
     env: EnvFlags = dataclasses.field(default_factory=EnvFlags)

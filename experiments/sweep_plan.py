@@ -131,13 +131,17 @@ class Plan:
     notes: list[str]
     command: str
     studies: dict[str, dict] = dataclasses.field(default_factory=dict)  # name -> resolved arguments
+    grid: Any = None                      # a uavjax.grid.Grid trained per algorithm (best point reported)
 
     def config_dict(self) -> dict:
-        return {"format_version": FORMAT_VERSION, "name": self.name, "preset": self.preset,
-                "algorithms": list(self.algorithms), "trained_algorithms": list(self.trained),
-                "seeds": list(self.seeds), "train_env": self.train_env.to_dict(),
-                "train_configs": {a: self.configs[a].to_dict() for a in self.trained},
-                "expert": self.expert, "conditions": [c.to_dict() for c in self.conditions]}
+        d = {"format_version": FORMAT_VERSION, "name": self.name, "preset": self.preset,
+             "algorithms": list(self.algorithms), "trained_algorithms": list(self.trained),
+             "seeds": list(self.seeds), "train_env": self.train_env.to_dict(),
+             "train_configs": {a: self.configs[a].to_dict() for a in self.trained},
+             "expert": self.expert, "conditions": [c.to_dict() for c in self.conditions]}
+        if self.grid is not None:
+            d["grid"] = self.grid.to_json()
+        return d
 
 
 def make_plan(options, argv: list[str] | None = None) -> Plan:
@@ -216,9 +220,22 @@ def make_plan(options, argv: list[str] | None = None) -> Plan:
     names = options.studies if options.studies is not None else preset.studies
     studies = {name: studies_registry.resolve(name, preset.study_sizes.get(name, {}))
                for name in dict.fromkeys(names)}
+    grid = None
+    if getattr(options, "grid", ()):
+        from uavjax.grid import Grid
+
+        try:
+            grid = Grid.parse(options.grid)
+            for config in configs.values():
+                grid.configs(config)  # a bad point fails here, naming its field
+        except ValueError as e:
+            raise UsageError(f"--grid: {e}") from None
+        notes.append(f"--grid: every algorithm trains the {len(grid)} points x {seeds} seeds in one "
+                     "program; the best point (mean training-task position MAE) is the one reported")
     return Plan(name=out.name, preset=options.preset, out=out, algorithms=reported,
                 trained=trained_order, seeds=tuple(range(seeds)), configs=configs, train_env=train_env,
-                expert=expert, conditions=conditions, notes=notes, command=command, studies=studies)
+                expert=expert, conditions=conditions, notes=notes, command=command, studies=studies,
+                grid=grid)
 
 
 

@@ -4,6 +4,7 @@ write ``metrics.json`` and the figures, run the extra studies, render ``report.m
 stage leaves a marker holding a digest of its inputs and is skipped when it is there."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 
@@ -47,7 +48,8 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
     from uavjax.runner import run_training
 
     config = plan.configs[alg]
-    inputs = _jsonable({"config": config.to_dict(), "seeds": list(plan.seeds), "expert_sha256": expert_sha})
+    inputs = _jsonable({"config": config.to_dict(), "seeds": list(plan.seeds), "expert_sha256": expert_sha,
+                        **({"grid": plan.grid.to_json()} if plan.grid is not None else {})})
     digest = json_digest(inputs)
     marker_path = _train_marker(plan, alg)
     marker = read_json(marker_path) if resume else None
@@ -60,15 +62,26 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
             (plan.out / alg / f"seed_{s}" / "policy" / "policy.json").exists() for s in plan.seeds):
         stages.start(what + " — done already, skipped")
         return marker
+    if plan.grid is not None:
+        what += f", every point of a {len(plan.grid)}-point grid"
     stages.start(what)
     t = time.perf_counter()
-    result = run_training(config, list(plan.seeds), plan.out, expert=expert, resume=resume,
-                          progress=progress, overwrite=not resume, name=alg,
-                          checkpoint_every=None, checkpoint_interval=CHECKPOINT_SECONDS)
+    kwargs = dict(expert=expert, resume=resume, progress=progress, overwrite=not resume, name=alg,
+                  checkpoint_every=None, checkpoint_interval=CHECKPOINT_SECONDS)
+    grid_info = None
+    if plan.grid is None:
+        result = run_training(config, list(plan.seeds), plan.out, **kwargs)
+    else:
+        from uavjax.grid_report import run_grid
+
+        ranked = run_grid(config, plan.grid, list(plan.seeds), plan.out, **kwargs)
+        result = ranked.training
     if not result.complete:
         raise RuntimeError(f"{alg}: training stopped after chunk {result.chunks_done}")
     import numpy as np
 
+    if plan.grid is not None:
+        result, grid_info = _adopt_best_point(plan, alg, ranked)
     maes = [m["evaluation"]["position"]["mae"]["overall"] for m in result.metrics]
     final_returns = [m["training"]["final_return_mean"] for m in result.metrics]
     marker = {"digest": digest, "inputs": inputs, "algorithm": alg, "episodes": config.episodes,
@@ -76,12 +89,36 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
               "train_task_position_mae": maes, "final_return_mean": final_returns,
               "compile_seconds": result.compile_seconds, "run_seconds": result.run_seconds,
               "checkpoint_seconds": result.checkpoint_seconds, "wall_seconds": time.perf_counter() - t,
-              "resumed_from_chunk": result.resumed_from, "expert_sha256": expert_sha}
+              "resumed_from_chunk": result.resumed_from, "expert_sha256": expert_sha,
+              **({"grid": grid_info} if grid_info is not None else {})}
     write_json(marker_path, marker)
     stages.info(f"{algorithms.label(alg)}: training-task position MAE per seed "
                 + ", ".join(fmt(v) for v in maes) + f" (mean {fmt(float(np.mean(maes)))}); "
                 f"wall {marker['wall_seconds']:.0f} s")
     return marker
+
+
+def _adopt_best_point(plan: Plan, alg: str, ranked):
+    """Copy the best grid point's seed directories to ``DIR/<alg>/seed_<i>/`` (where every later
+    stage looks for the algorithm's policies); returns a result-like view of that point's metrics and
+    the grid summary for the marker."""
+    import shutil
+
+    best = ranked.ranking[0]
+    result = ranked.training
+    for seed in plan.seeds:
+        src = result.run_dir / best["run_id"] / f"seed_{seed}"
+        dst = result.run_dir / f"seed_{seed}"
+        if dst.exists():
+            shutil.rmtree(dst)
+        shutil.copytree(src, dst)
+    metrics = [m for (run_id, _, _), m in zip(result.runs(), result.metrics) if run_id == best["run_id"]]
+    info = {"points": len(plan.grid), "best_run_id": best["run_id"], "best_point": best["values"],
+            "ranking": [str(p) for p in ranked.files[:2]],
+            "ranked_mean_position_mae": {r["run_id"]: r["position_mae_mean"] for r in ranked.ranking}}
+    Stages.info(f"{algorithms.label(alg)}: best of {len(plan.grid)} grid points {best['run_id']} "
+                f"(mean position MAE {fmt(best['position_mae_mean'])}), copied to {result.run_dir}/seed_<i>")
+    return dataclasses.replace(result, metrics=metrics), info
 
 
 def _expert_policies(plan: Plan, markers: dict[str, dict], which: str) -> list[tuple[str, int]]:

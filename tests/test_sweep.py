@@ -404,3 +404,33 @@ def test_trained_expert_policies_best_one_best_all():
     assert len(_expert_policies(plan, markers, "all")) == 8
     markers["td3_lstm"]["train_task_position_mae"][2] = 0.041
     assert _expert_policies(plan, markers, "best_one") == [("td3_lstm", 2)]
+
+
+def test_sweep_grid_trains_every_point_and_reports_the_best(tmp_path):
+    """``--grid`` on a one-algorithm smoke sweep: every point's seeds trained, the ranking written, the
+    best point (recomputed here from each point's metrics.json) copied to ``td3/seed_<i>`` and used."""
+    out = tmp_path / "grid"
+    proc = _run(["experiments.sweep", "--preset", "smoke", "--out", str(out), "--no-progress",
+                 "--algorithms", "td3", "--grid", "actor_lr=1e-4,3e-3", "--no-figures"])
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    marker = json.loads((out / "td3" / "sweep_done.json").read_text())
+    run_ids = sorted(marker["grid"]["ranked_mean_position_mae"])
+    assert len(run_ids) == 2 and (out / "td3" / "grid_ranking.md").exists()
+    means = {}
+    for run_id in run_ids:
+        maes = [json.loads((out / "td3" / run_id / f"seed_{s}" / "metrics.json").read_text())
+                ["evaluation"]["position"]["mae"]["overall"] for s in (0, 1)]
+        means[run_id] = sum(maes) / 2
+    best = min(means, key=means.get)
+    assert marker["grid"]["best_run_id"] == best
+    for s in (0, 1):
+        adopted = out / "td3" / f"seed_{s}" / "policy" / "actor.msgpack"
+        assert adopted.read_bytes() == (out / "td3" / best / f"seed_{s}" / "policy" / "actor.msgpack").read_bytes()
+    assert marker["train_task_position_mae"] == pytest.approx(
+        [json.loads((out / "td3" / best / f"seed_{s}" / "metrics.json").read_text())
+         ["evaluation"]["position"]["mae"]["overall"] for s in (0, 1)])
+    assert (out / "report.md").exists()
+    assert json.loads((out / "config.json").read_text())["grid"]
+    bad = _run(["experiments.sweep", "--preset", "smoke", "--out", str(tmp_path / "bad"),
+                "--algorithms", "td3", "--grid", "num_envs=4,8"])
+    assert bad.returncode == 2 and "--grid" in bad.stderr
