@@ -270,3 +270,22 @@ def test_training_families_restrict_the_drawn_references():
         ENV.replace(training_families=("spiral",))
     with pytest.raises(ConfigError, match="training_families"):
         ENV.replace(training_families=())
+
+
+def test_privileged_policy_acts_on_the_actor_part_alone(tmp_path):
+    from uavjax.policy import Policy
+
+    cfg = ENV.replace(privileged_observation=True)
+    config = TrainConfig(algorithm="td3", env=cfg, **TINY)
+    agent = make_agent(config)
+    params = agent.init(jax.random.PRNGKey(2)).actor
+    params = jax.tree.map(lambda x: x + 0.1 * jax.random.normal(jax.random.PRNGKey(3), x.shape), params)
+    policy = Policy(config, params)
+    assert (policy.agent.observation_size, policy.actor_observation_size) == (50, 34)
+    obs = np.asarray(quad.QuadrotorEnv(cfg).reset(jax.random.PRNGKey(0)).obs)
+    full, _ = policy.act(policy.reset(obs), obs)
+    part, _ = policy.act(policy.reset(obs[:34]), obs[:34])
+    np.testing.assert_array_equal(full, part)  # the critic's extras never reach the actor
+    assert np.any(full != 0)
+    with pytest.raises(ValueError, match="or the actor's part, 34"):
+        policy.act(policy.reset(obs), obs[:20])

@@ -242,9 +242,22 @@ class Policy:
     def _obs(self, obs, name: str) -> np.ndarray:
         obs = np.asarray(obs, np.float32)
         n = self.agent.observation_size
+        actor_n = self.actor_observation_size
+        if obs.ndim in (1, 2) and obs.shape[-1] == actor_n < n:
+            # The actor reads only its part: a deployed policy need not know the critic's extras.
+            obs = np.concatenate([obs, np.zeros(obs.shape[:-1] + (n - actor_n,), np.float32)], -1)
         if obs.ndim not in (1, 2) or obs.shape[-1] != n:
-            raise ValueError(f"{name} must have shape ({n},) or (B, {n}), got {obs.shape}")
+            sizes = f"({n},) or (B, {n})" + (f" (or the actor's part, {actor_n})" if actor_n < n else "")
+            raise ValueError(f"{name} must have shape {sizes}, got {obs.shape}")
         return obs
+
+    @property
+    def actor_observation_size(self) -> int:
+        """The leading part of the observation the actor reads (the whole observation unless the
+        task appends critic-only extras, e.g. the quadrotor's ``privileged_observation``)."""
+        from uavjax.envs.tasks import task_of
+
+        return task_of(self.config.env).actor_observation_size(self.config.env)
 
     def reset(self, first_obs) -> np.ndarray:
         """The carry at an episode's start: ``k`` copies of the first observation."""
