@@ -289,3 +289,33 @@ def test_privileged_policy_acts_on_the_actor_part_alone(tmp_path):
     assert np.any(full != 0)
     with pytest.raises(ValueError, match="or the actor's part, 34"):
         policy.act(policy.reset(obs), obs[:20])
+
+
+def test_dagger_relabels_the_students_states_with_lee():
+    env = quad.QuadrotorEnv(ENV.replace(episode_steps=30))
+    lee = experts.controller_expert("lee", env.config)
+    motors_off = ("off", lambda obs: (), lambda c, obs: (jnp.full(4, -1.0), c))
+    hover = ("hover", lambda obs: (), lambda c, obs: (jnp.full(4, quad.hover_command(env.config)), c))
+    data, crashed = experts.relabel(env, lee, hover, jax.random.PRNGKey(0), 3, expert_share=0.0)
+    assert data.observations.shape == (3, 30, 34) and not crashed.any()
+    # By hand: Lee run over the stored observations (its integrators follow the student's states).
+    init, apply = lee[1], lee[2]
+    for m in range(3):
+        carry = init(data.observations[m, 0])
+        for t in range(30):
+            label, carry = apply(carry, data.observations[m, t])
+            # float32, eager here against fused in the compiled collection: a few 1e-6 apart
+            np.testing.assert_allclose(np.asarray(label), np.asarray(data.actions[m, t]), rtol=1e-4, atol=2e-5)
+    # The student's commands were executed: the next observation's last action is the hover command.
+    np.testing.assert_allclose(np.asarray(data.observations[:, 1:, 18:22]), quad.hover_command(env.config),
+                               rtol=1e-6)
+    # Lee executing (share 1) keeps its own last action in the observation.
+    lee_run, _ = experts.relabel(env, lee, hover, jax.random.PRNGKey(0), 1, expert_share=1.0)
+    np.testing.assert_allclose(np.asarray(lee_run.observations[0, 1:, 18:22]),
+                               np.clip(np.asarray(lee_run.actions[0, :-1]), -1, 1), rtol=1e-5, atol=1e-6)
+    # A student that crashes is flagged, and its rows after the crash repeat the crash state.
+    fall = quad.QuadrotorEnv(ENV.replace(episode_steps=30, max_position_error=0.005))
+    bad, crashed = experts.relabel(fall, experts.controller_expert("lee", fall.config), motors_off,
+                                   jax.random.PRNGKey(1), 2, expert_share=0.0)
+    assert crashed.all()
+    assert np.all(np.asarray(bad.observations[:, -1]) == np.asarray(bad.observations[:, -2]))

@@ -102,6 +102,46 @@ def collect(env, init, apply, key: jax.Array, num_episodes: int,
     return ExpertDataset(observations=obs, actions=actions, metadata=meta)
 
 
+def relabel(env, expert: "Expert", student: "Expert", key: jax.Array, num_episodes: int,
+            expert_share: float = 0.5, execution_noise_std: float = 0.0) -> tuple[ExpertDataset, np.ndarray]:
+    """DAgger episodes (Ross et al. 2011): at each step the executed action is the expert's with
+    probability ``expert_share`` and the student's otherwise (plus Gaussian noise of std
+    ``execution_noise_std``, clipped to the task's bound); every visited state is labelled with the
+    expert's clean action, its own state (e.g. Lee's integrators) following the visited observations.
+    Returns the dataset and a ``[num_episodes]`` bool array, True where the episode terminated early
+    (a crash: its later rows repeat the crash state, which a caller will usually drop)."""
+    bound = task_of(env.config).action_bound
+    _, e_init, e_apply = expert
+    _, s_init, s_apply = student
+
+    def episode(key):
+        reset_key, noise_key = jax.random.split(key)
+        state = env.reset(reset_key)
+
+        def body(c, k):
+            state, e_carry, s_carry, over = c
+            label, e_carry = e_apply(e_carry, state.obs)
+            action, s_carry = s_apply(s_carry, state.obs)
+            pick_key, noise = jax.random.split(k)
+            executed = jnp.where(jax.random.uniform(pick_key) < expert_share, label, action)
+            executed = jnp.clip(executed + execution_noise_std * jax.random.normal(noise, executed.shape),
+                                -bound, bound)
+            stepped = env.step(state, executed)
+            ended = stepped.done * (1.0 - stepped.info["truncation"]) > 0
+            nxt = jax.tree.map(lambda old, new: jnp.where(over, old, new), state, stepped)
+            return (nxt, e_carry, s_carry, over | ended), (state.obs, label, over | ended)
+
+        keys = jax.random.split(noise_key, env.config.episode_steps)
+        init = (state, e_init(state.obs), s_init(state.obs), jnp.bool_(False))
+        _, (obs, labels, over) = jax.lax.scan(body, init, keys)
+        return obs, labels, jnp.any(over)
+
+    obs, labels, crashed = jax.jit(jax.vmap(episode))(jax.random.split(key, num_episodes))
+    meta = {"env": env.config.to_dict(), "num_episodes": num_episodes, "expert_share": expert_share,
+            "execution_noise_std": execution_noise_std}
+    return ExpertDataset(observations=obs, actions=labels, metadata=meta), np.asarray(crashed)
+
+
 # -- files ----------------------------------------------------------------------------------------
 def save(dataset: ExpertDataset, path: str | os.PathLike) -> None:
     """Write ``path`` (a ``.npz`` of plain arrays, no pickle) with the metadata and a SHA-256 of the

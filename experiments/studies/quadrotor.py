@@ -87,6 +87,14 @@ class Args:
     """append the position error's integral to the observation (QuadrotorConfig.integral_observation:
     Lee's own integrator, so that the clone can act on it as Lee does); measured in docs/quadrotor.md:
     it helps the randomised vehicle's slow references and costs crashes on the agile figure-8"""
+    dagger_rounds: int = 0
+    """DAgger rounds of the BC agents (uavjax.experts.relabel): roll out the trained policies, the
+    executed action Lee's with probability --dagger-expert-share else the policy's, label every visited
+    state with Lee's action, add the episodes that did not crash to the data and train again"""
+    dagger_episodes: int = 64
+    """relabelled episodes per DAgger round (split over the seeds' policies)"""
+    dagger_expert_share: float = 0.5
+    """DAgger: probability that a step executes Lee's action instead of the policy's"""
     eval_episodes: int = 16
     """randomised-vehicle episodes per reference"""
     eval_steps: int = 1000
@@ -155,11 +163,66 @@ def train(args: Args, out: Path, *, resume: bool, overwrite: bool, log) -> dict:
             t = time.perf_counter()
             result = run_training(config, args.seeds, out / vehicle, expert=expert, resume=resume,
                                   overwrite=overwrite, checkpoint_interval=60.0)
+            timing = {"compile": result.compile_seconds, "run": result.run_seconds}
+            rounds = args.dagger_rounds if config.uses_bc else 0
+            kept = []
+            for r in range(1, rounds + 1):
+                t_collect = time.perf_counter()
+                expert, n_kept = _dagger_data(args, config, expert, result.seed_dirs,
+                                              out / vehicle / f"dagger_{r}.npz", r, log)
+                kept.append(n_kept)
+                timing["dagger_collect"] = timing.get("dagger_collect", 0.0) + time.perf_counter() - t_collect
+                log(f"[quadrotor] DAgger round {r}: training {algorithm} again on {expert.num_episodes} episodes")
+                result = run_training(config, args.seeds, out / vehicle / f"dagger_{r}", expert=expert,
+                                      resume=resume, overwrite=overwrite, checkpoint_interval=60.0)
+                timing["compile"] += result.compile_seconds
+                timing["run"] += result.run_seconds
             runs[vehicle][algorithm] = {
                 "dirs": [str(d) for d in result.seed_dirs],
-                "timing": {"compile": result.compile_seconds, "run": result.run_seconds,
-                           "this_call": time.perf_counter() - t}}
+                "timing": {**timing, "this_call": time.perf_counter() - t},
+                **({"dagger_kept_episodes": kept} if rounds else {})}
     return runs
+
+
+def _dagger_data(args: Args, config, dataset, seed_dirs, path: Path, round_: int, log):
+    """The data of DAgger round ``round_``: ``dataset`` plus relabelled episodes of the policies in
+    ``seed_dirs`` that did not crash (``uavjax.experts.relabel``), saved at ``path`` (reused while the
+    policies and settings are the same). Returns the aggregate and the number of episodes added."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import uavjax
+    from uavjax import experts
+    from uavjax.envs import QuadrotorEnv
+
+    policies = [uavjax.load_policy(d) for d in seed_dirs]
+    wanted = {"source": f"DAgger round {round_} of {args.expert}", "base_episodes": dataset.num_episodes,
+              "policies_sha256": [p.params_sha256 for p in policies], "episodes": args.dagger_episodes,
+              "expert_share": args.dagger_expert_share, "execution_noise_std": args.expert_noise}
+    found = experts.find(path, wanted)
+    if found is not None:
+        log(f"[quadrotor] DAgger round {round_}: reusing {path}")
+        return found, found.num_episodes - dataset.num_episodes
+    env = QuadrotorEnv(config.env)
+    expert = experts.controller_expert(args.expert, config.env)
+    counts = experts.episode_counts(args.dagger_episodes, len(policies))  # 2 blocks per policy
+    obs, actions = [np.asarray(dataset.observations)], [np.asarray(dataset.actions)]
+    crashed_total = 0
+    for i, policy in enumerate(policies):
+        n = counts[2 * i] + counts[2 * i + 1]
+        part, crashed = experts.relabel(env, expert, experts.from_policy(policy), jax.random.PRNGKey(
+            10_000 * round_ + i), n, args.dagger_expert_share, args.expert_noise)
+        obs.append(np.asarray(part.observations)[~crashed])
+        actions.append(np.asarray(part.actions)[~crashed])
+        crashed_total += int(crashed.sum())
+    added = sum(len(o) for o in obs[1:])
+    log(f"[quadrotor] DAgger round {round_}: {added} relabelled episodes kept, {crashed_total} crashed "
+        "(dropped)")
+    merged = experts.ExpertDataset(jnp.asarray(np.concatenate(obs)), jnp.asarray(np.concatenate(actions)),
+                                   {**dataset.metadata, **wanted})
+    experts.save(merged, path)
+    return experts.load(path), added
 
 
 def score(args: Args, runs: dict, log) -> dict:
