@@ -137,12 +137,13 @@ def parse(cls: Any, argv: Sequence[str] | None, *, prog: str, description: str) 
 
 def attribute_docs(cls) -> dict[str, str]:
     """``name: text`` entries of a Google-style ``Attributes`` block of ``cls``'s docstring
-    (``a, b, c:`` and ``a … b:`` entries too; the block runs to the end of the docstring)."""
+    (``a, b, c:`` and ``a … b:`` entries too; the block runs to the end of the docstring). A docstring
+    without such a block (e.g. ``QuadrotorConfig``'s, in themed paragraphs) is read whole."""
     doc = cls.__doc__ or ""
     names = [f.name for f in dataclasses.fields(cls)]
     out: dict[str, str] = {}
     current: list[str] = []
-    in_block = False
+    in_block = not re.search(r"^\s*Attributes\b.*:\s*$", doc, re.M)
     for line in doc.splitlines():
         if re.match(r"\s*Attributes\b.*:\s*$", line):
             in_block = True

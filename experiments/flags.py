@@ -21,7 +21,7 @@ TrainFlags = config_flags(TrainConfig, "TrainFlags", optional=True, exclude=("al
 
 QuadrotorFlags = config_flags(
     QuadrotorConfig, "QuadrotorFlags", optional=True,
-    suffix="(with --task quadrotor or quadrotor_randomized; not given: the preset's, see QuadrotorConfig)",
+    suffix=" (with --task quadrotor or quadrotor_randomized; not given: the preset's, see QuadrotorConfig)",
     choices={"initial_state": QUADROTOR_STARTS, "reference_distribution": REFERENCE_DISTRIBUTIONS})
 """Every QuadrotorConfig field, optional (``experiments.train --task quadrotor``)."""
 
