@@ -357,7 +357,8 @@ def test_cli_help():
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "usage: python -m experiments.train" in proc.stdout
-    for flag in ("--out", "--seeds", "--expert", "--episodes", "--num-envs", "--env.dt", "--algorithm"):
+    for flag in ("--out", "--seeds", "--expert", "--episodes", "--num-envs", "--env.dt", "--algorithm",
+                 "--task", "--quadrotor.mass"):
         assert flag in proc.stdout
 
 
