@@ -14,6 +14,7 @@ import jax.numpy as jnp
 from brax.envs.base import Env
 
 from uavjax import metrics as metrics_lib
+from uavjax.envs.wrappers import where_leading
 
 # A policy in functional form: ``init(first_obs) -> carry`` and ``apply(carry, obs) -> (action, carry)``,
 # both on one observation of shape (15,). Learned policies and classical controllers share this form.
@@ -49,8 +50,8 @@ def rollout(env: Env, init: PolicyInit, apply: PolicyApply, key: jax.Array,
         state, carry = c
         action, carry = apply(carry, state.obs)
         over = state.done > 0 if hold_after_done else None
-        state = env.step(state, action) if over is None else jax.tree.map(
-            lambda old, new: jnp.where(over, old, new), state, env.step(state, action))
+        state = env.step(state, action) if over is None else where_leading(over, state,
+                                                                           env.step(state, action))
         record = Episode(
             position=state.pipeline_state.position,
             velocity=state.pipeline_state.velocity,

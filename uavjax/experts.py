@@ -31,6 +31,7 @@ from flax import struct
 from uavjax.agents.td3 import Demonstrations
 from uavjax.envs.tasks import task_of
 from uavjax.envs.uav_env import EnvConfig
+from uavjax.envs.wrappers import where_leading
 from uavjax.io import array_digest, atomic_write
 
 FORMAT_VERSION = 1
@@ -128,7 +129,7 @@ def relabel(env, expert: "Expert", student: "Expert", key: jax.Array, num_episod
                                 -bound, bound)
             stepped = env.step(state, executed)
             ended = stepped.done * (1.0 - stepped.info["truncation"]) > 0
-            nxt = jax.tree.map(lambda old, new: jnp.where(over, old, new), state, stepped)
+            nxt = where_leading(over, state, stepped)
             return (nxt, e_carry, s_carry, over | ended), (state.obs, label, over | ended)
 
         keys = jax.random.split(noise_key, env.config.episode_steps)

@@ -28,6 +28,7 @@ from uavjax import evaluation, replay
 from uavjax.agents.td3 import Agent, AgentState, Demonstrations, make_agent
 from uavjax.config import Hyperparams, TrainConfig
 from uavjax.envs.tasks import task_of
+from uavjax.envs.wrappers import where_leading
 from uavjax.experts import ExpertDataset, sample_demonstrations
 
 
@@ -245,12 +246,16 @@ def make_train(config: TrainConfig) -> Trainer:
                 # window), so that every lockstep step of the round is experience; the replay's
                 # step index keeps windows and n-step sums inside each episode.
                 restart = terminal > 0
-                fresh = jax.vmap(env.reset)(jax.random.split(jax.random.fold_in(act_key, 1), n_envs))
-                next_state = jax.tree.map(
-                    lambda new, old: jnp.where(restart.reshape((-1,) + (1,) * (old.ndim - 1)), new, old),
-                    fresh, next_state)
-                window = jnp.where(restart[:, None, None], jnp.repeat(fresh.obs[:, None], k, axis=1),
-                                   window)
+
+                def restarted(carry):
+                    next_state, window = carry
+                    fresh = jax.vmap(env.reset)(jax.random.split(jax.random.fold_in(act_key, 1), n_envs))
+                    return (where_leading(restart, fresh, next_state),
+                            where_leading(restart, jnp.repeat(fresh.obs[:, None], k, axis=1), window))
+
+                # Crashes are rare once a policy flies: skip the reset draws on the other steps.
+                next_state, window = jax.lax.cond(jnp.any(restart), restarted, lambda c: c,
+                                                  (next_state, window))
             bad = jnp.any(next_state.info["nonfinite_action"] > 0) | ~jnp.all(jnp.isfinite(action))
             stats = (critic_loss, actor_loss, q_mean, bad, jnp.sum(critic_updated),
                      jnp.sum(actor_updated), random_step)

@@ -206,11 +206,10 @@ def _dagger_data(args: Args, config, dataset, seed_dirs, path: Path, round_: int
         return found, found.num_episodes - dataset.num_episodes
     env = QuadrotorEnv(config.env)
     expert = experts.controller_expert(args.expert, config.env)
-    counts = experts.episode_counts(args.dagger_episodes, len(policies))  # 2 blocks per policy
     obs, actions = [np.asarray(dataset.observations)], [np.asarray(dataset.actions)]
     crashed_total = 0
     for i, policy in enumerate(policies):
-        n = counts[2 * i] + counts[2 * i + 1]
+        n = args.dagger_episodes // len(policies) + (i < args.dagger_episodes % len(policies))
         part, crashed = experts.relabel(env, expert, experts.from_policy(policy), jax.random.PRNGKey(
             10_000 * round_ + i), n, args.dagger_expert_share, args.expert_noise)
         obs.append(np.asarray(part.observations)[~crashed])

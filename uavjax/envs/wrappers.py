@@ -7,6 +7,8 @@ key derived from each finished environment's own key stream.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
@@ -46,9 +48,7 @@ class VectorEnv(Wrapper):
             fresh = jax.vmap(self.env.reset)(keys[:, 0])
             fresh.info["rng"] = keys[:, 1]
 
-            def pick(new, old):
-                mask = done.reshape(done.shape + (1,) * (old.ndim - 1))
-                return jnp.where(mask, new, old)
+            pick = lambda new, old: where_leading(done, new, old)  # noqa: E731
 
             return s.replace(
                 pipeline_state=jax.tree.map(pick, fresh.pipeline_state, s.pipeline_state),
@@ -63,6 +63,14 @@ class VectorEnv(Wrapper):
         restarted = jax.lax.cond(jnp.any(done), restart, lambda s: s, stepped)
         restarted.info["final_obs"] = stepped.obs
         return restarted
+
+
+def where_leading(mask: jax.Array, new: Any, old: Any) -> Any:
+    """``new`` where ``mask`` else ``old``, leaf by leaf over two pytrees of the same structure;
+    ``mask`` (bool, shape ``(B,)`` or ``()``) selects along the leaves' leading axes (whole
+    environments of a batch, or a whole unbatched state)."""
+    return jax.tree.map(lambda n, o: jnp.where(mask.reshape(mask.shape + (1,) * (o.ndim - mask.ndim)), n, o),
+                        new, old)
 
 
 class ActionWrapper(Wrapper):
