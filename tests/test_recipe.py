@@ -10,7 +10,7 @@ import pytest
 from numpy_twins import as_np, np_actor, np_critic
 from test_agents import _assert_tree_close, _changed, perturbed, random_batch, small_config
 from uavjax.agents.td3 import make_agent, squash, unsquash
-from uavjax.config import RECIPE_PER_ALGORITHM, RECIPES, TrainConfig
+from uavjax.config import RECIPES, TrainConfig
 from uavjax.envs.uav_env import EnvConfig, UAVTrackingEnv
 from uavjax.errors import ConfigError
 from uavjax.trainer import exploration_scales, ramped_hyperparams
@@ -34,9 +34,9 @@ def test_paper_recipe_is_the_old_learner():
 def test_default_recipe_per_algorithm(algorithm, recipe):
     c = TrainConfig(algorithm=algorithm)
     assert c.recipe == recipe
-    for name, value in {**RECIPES[recipe], **RECIPE_PER_ALGORITHM.get((recipe, algorithm), {})}.items():
+    for name, value in RECIPES[recipe].items():
         assert getattr(c, name) == (c.exploration_noise if value is None else value), name
-    assert TrainConfig(algorithm="td3_lstm").actor_lr == 1.5e-4 and TrainConfig(algorithm="td3").actor_lr == 1e-4
+    assert TrainConfig(algorithm="td3_lstm").actor_lr == 1e-4 == TrainConfig(algorithm="td3").actor_lr
 
 
 def test_lstm_window_per_recipe():

@@ -41,12 +41,6 @@ RECIPES: dict[str, dict[str, Any]] = {
         actor_lr_ramp_steps=6000, actor_lr_final_fraction=0.1, exploring_start_velocity=2.0,
     ),
 }
-# Where one algorithm's measurements chose another value than the recipe's: the LSTM actor learns
-# more slowly at 1e-4 (4 seeds, 5600 episodes: 0.0428-0.0488; at 1.5e-4: 0.0426-0.0444; at 2e-4 one
-# seed of four diverged).
-RECIPE_PER_ALGORITHM: dict[tuple[str, str], dict[str, Any]] = {
-    ("stable", "td3_lstm"): dict(actor_lr=1.5e-4),
-}
 # Every algorithm learns under the ``stable`` recipe. The BC agents' online phase there is Q-filtered
 # (docs/learning.md, "Leaving the expert behind"): TD3-LSTM-BC, 4 seeds, 5600 episodes, from the
 # cloned PD (0.0406) to 0.0398-0.0403 and never above 0.044 on the way, from the cloned weak PD
@@ -70,11 +64,14 @@ DEFAULT_RECIPES: dict[str, str] = {
 
 # Training length per algorithm when ``episodes`` is not given, measured on the 2-core CPU
 # (docs/learning.md). From scratch, under the ``stable`` recipe, every seed of TD3 is at 0.043-0.044 after
-# 4800 episodes (150 rounds of 32 envs), TD3-LSTM at 0.043-0.044 after 5600. The BC agents' Q-filtered
+# 4800 episodes (150 rounds of 32 envs), TD3-LSTM at 0.043-0.044 after 5600 on the host the recipe
+# was tuned on; on a second host (another CPU, other float rounding) 4800 left TD3 at 0.0427-0.0466
+# and 5600 TD3-LSTM at 0.049-0.073, still converging. 6400 (TD3: 0.0418-0.0431) and 9600 (TD3-LSTM,
+# actor lr 1e-4 like the others: 0.0414-0.0423) fit their time goals there. The BC agents' Q-filtered
 # online phase leaves a weak expert in about as many episodes as the same network needs from scratch
 # (TD3-LSTM-BC from the weak PD: 0.0415-0.0423 at 3200, 0.0405-0.0413 at 5600).
 DEFAULT_EPISODES: dict[str, int] = {
-    "ddpg": 4800, "td3": 4800, "td3_lstm": 5600, "td3_bc": 4800, "td3_lstm_bc": 5600,
+    "ddpg": 4800, "td3": 6400, "td3_lstm": 9600, "td3_bc": 4800, "td3_lstm_bc": 5600,
 }
 # On the quadrotor an episode is 1000 steps (10 s at 100 Hz), five times the paper's: 32 envs x 96
 # rounds is ~10^5 lockstep steps (and updates) per seed.
@@ -225,7 +222,7 @@ class TrainConfig:
         except ConfigError:
             fail(owner, "env", self.env, f"an env config of a task ({', '.join(t.config_type.__name__ for t in TASKS.values())})")
         noise_min_given = self.exploration_noise_min is not None
-        recipe = {**RECIPES[self.recipe], **RECIPE_PER_ALGORITHM.get((self.recipe, self.algorithm), {}),
+        recipe = {**RECIPES[self.recipe],
                   **RECIPE_PER_TASK.get((self.recipe, task.name), {})}
         for name, value in recipe.items():
             if getattr(self, name) is None:
