@@ -34,6 +34,36 @@ def test_build_is_collect_per_block_with_keys_1000_seed_plus_block():
     assert data.metadata["description"].startswith("PD (observation-only): 5 episodes (3 from rest")
 
 
+def test_noise_levels_are_blocks_in_equal_shares_levels_outside_starts():
+    pd = experts.pd_expert(ENV)
+    data = experts.build(ENV, [pd], 6, execution_noise_std=(0.0, 0.8), seed=1)
+    # Hand-written: blocks (level 0: rest, random), (level 0.8: rest, random), keys 1000..1003.
+    parts = [experts.collect(UAVTrackingEnv(ENV.replace(initial_state=start)), pd[1], pd[2],
+                             jax.random.PRNGKey(1000 + i), n, level)
+             for i, (level, start, n) in enumerate([(0.0, "rest", 2), (0.0, "random_offset", 2),
+                                                     (0.8, "rest", 1), (0.8, "random_offset", 1)])]
+    np.testing.assert_array_equal(data.observations, np.concatenate([p.observations for p in parts]))
+    np.testing.assert_array_equal(data.actions, np.concatenate([p.actions for p in parts]))
+    assert data.metadata["execution_noise_std"] == [0.0, 0.8]
+    assert data.metadata["starts"] == {"rest": 3, "random_offset": 3}
+    assert "σ in (0, 0.8) m/s², in equal shares" in data.metadata["description"]
+    # Noise-free blocks fly the expert's own path: the two from rest are the same episode; the
+    # noisy one from rest leaves it.
+    np.testing.assert_array_equal(data.observations[0], data.observations[1])
+    assert np.abs(data.observations[4] - data.observations[0]).max() > 1e-3
+    # One level is the scalar form, keys and all.
+    one = experts.build(ENV, [pd], 4, execution_noise_std=[0.5], seed=1)
+    np.testing.assert_array_equal(one.observations,
+                                  experts.build(ENV, [pd], 4, execution_noise_std=0.5, seed=1).observations)
+    assert one.metadata["execution_noise_std"] == 0.5
+
+
+@pytest.mark.parametrize("bad", [(), -0.1, float("nan"), (0.1, -1.0), "x"])
+def test_bad_noise_levels_are_refused_with_the_allowed_values(bad):
+    with pytest.raises(ValueError, match="execution_noise_std .* allowed a number >= 0"):
+        experts.build(ENV, [experts.pd_expert(ENV)], 2, execution_noise_std=bad)
+
+
 def test_load_or_build_reuses_only_a_matching_intact_file(tmp_path):
     path = tmp_path / "e" / "expert.npz"
     calls = []

@@ -161,7 +161,7 @@ def test_rollout_holds_the_state_after_done():
 def test_lee_expert_dataset_and_bc_run(tmp_path):
     data = experts.build(ENV, [experts.controller_expert("lee", ENV)], 4, seed=3)
     assert data.observations.shape == (4, STEPS, 34) and data.actions.shape == (4, STEPS, 4)
-    assert data.metadata["execution_noise_std"] == 0.05
+    assert data.metadata["execution_noise_std"] == 0.4
     assert set(data.metadata["starts"]) == {"reference", "random"}
     # The label of each episode's first step is Lee's action on the stored observation.
     init, apply = lee_controller(ENV, "observation", TUNED_GAINS)

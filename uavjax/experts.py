@@ -262,34 +262,54 @@ def from_policy(policy, name: str | None = None) -> Expert:
 
 def episode_counts(num_episodes: int, num_sources: int) -> list[int]:
     """Episodes per block (source, start) of :func:`build`, sources outer, :data:`STARTS` inner: as
-    even as possible, the first blocks taking the remainder."""
+    even as possible, the first blocks taking the remainder. (With several noise levels each
+    (source, level) pair counts as one source here.)"""
     blocks = num_sources * len(STARTS)
     return [num_episodes // blocks + (1 if i < num_episodes % blocks else 0) for i in range(blocks)]
 
 
-def describe(source: str, num_episodes: int, num_sources: int, execution_noise_std: float,
-             task: str = "paper") -> str:
+def noise_levels(execution_noise_std: float | Sequence[float]) -> tuple[float, ...]:
+    """The execution-noise stds of :func:`build` as a tuple (one number: one level); each must be a
+    finite number >= 0, and there must be at least one."""
+    try:
+        levels = tuple(float(x) for x in np.atleast_1d(np.asarray(execution_noise_std, dtype=float)))
+    except (TypeError, ValueError):
+        levels = ()
+    if not levels or np.ndim(execution_noise_std) > 1 or not all(np.isfinite(x) and x >= 0 for x in levels):
+        raise ValueError(f"execution_noise_std = {execution_noise_std!r} is invalid: allowed a number "
+                         ">= 0 or a non-empty sequence of them")
+    return levels
+
+
+def describe(source: str, num_episodes: int, num_sources: int,
+             execution_noise_std: float | Sequence[float], task: str = "paper") -> str:
     """The description :func:`build` stores for these settings (``source`` names the experts)."""
-    counts = episode_counts(num_episodes, num_sources)
+    levels = noise_levels(execution_noise_std)
+    counts = episode_counts(num_episodes, num_sources * len(levels))
     first = sum(counts[i] for i in range(0, len(counts), len(STARTS)))
     where, unit = (("on the reference", "") if task == "quadrotor" else ("from rest", " m/s²"))
+    noise = (f"σ = {levels[0]:g}{unit}" if len(levels) == 1 else
+             f"σ in ({', '.join(f'{x:g}' for x in levels)}){unit}, in equal shares")
     return (f"{source}: {num_episodes} episodes ({first} {where}, {num_episodes - first} "
-            f"from random starts), executed with Gaussian noise σ = {execution_noise_std:g}{unit}, "
+            f"from random starts), executed with Gaussian noise {noise}, "
             "labelled with the expert's clean actions (DAgger-style)")
 
 
 def build(env_config, sources: Sequence[Expert], num_episodes: int, *,
-          execution_noise_std: float | None = None, seed: int = 0, description: str | None = None,
+          execution_noise_std: float | Sequence[float] | None = None, seed: int = 0,
+          description: str | None = None,
           metadata: Mapping[str, Any] | None = None) -> ExpertDataset:
     """``num_episodes`` DAgger-style episodes of the ``sources`` on the task ``env_config`` (its own
     action noise off: the execution noise takes its place).
 
     ``env_config`` is any task's (:mod:`uavjax.envs.tasks`); its :attr:`~uavjax.envs.tasks.Task.
     expert_starts` take the place of :data:`STARTS` (the paper's) and ``execution_noise_std`` not
-    given is its ``expert_noise`` (0.5 m/s² on the paper's task).
-    The episodes are split as evenly as possible over the blocks (source, start) for every source
-    and every start of :data:`STARTS` (the first blocks take the remainder); block ``i`` is collected
-    with :func:`collect` from ``PRNGKey(1000 · seed + i)``. ``description`` names the sources in the
+    given is its ``expert_noise`` (0.5 m/s² on the paper's task). A sequence of stds collects at
+    each level in equal shares: low noise keeps the data on the expert's own path, high noise shows
+    the expert's answer to the states a student's errors lead to (DART, Laskey et al. 2017).
+    The episodes are split as evenly as possible over the blocks (source, level, start) for every
+    source, noise level and start of :data:`STARTS` (the first blocks take the remainder); block
+    ``i`` is collected with :func:`collect` from ``PRNGKey(1000 · seed + i)``. ``description`` names the sources in the
     metadata's description (default: their names). The metadata holds ``metadata``, the
     ``description``, the collection ``env``, ``num_episodes``, ``execution_noise_std`` and ``starts``
     (episodes per start).
@@ -299,18 +319,24 @@ def build(env_config, sources: Sequence[Expert], num_episodes: int, *,
     task = task_of(env_config)
     if execution_noise_std is None:
         execution_noise_std = task.expert_noise
+    levels = noise_levels(execution_noise_std)
+    if len(levels) == 1:
+        execution_noise_std = levels[0]
+    else:
+        execution_noise_std = list(levels)
     env_base = task.without_action_noise(env_config)
-    blocks = [(source, start) for source in sources for start in task.expert_starts]
-    counts = episode_counts(num_episodes, len(sources))
-    starts = {start: sum(c for c, (_, s) in zip(counts, blocks) if s == start)
+    blocks = [(source, level, start) for source in sources for level in levels
+              for start in task.expert_starts]
+    counts = episode_counts(num_episodes, len(sources) * len(levels))
+    starts = {start: sum(c for c, (_, _, s) in zip(counts, blocks) if s == start)
               for start in task.expert_starts}
     obs, actions = [], []
-    for i, (((_, init, apply), start), count) in enumerate(zip(blocks, counts)):
+    for i, (((_, init, apply), level, start), count) in enumerate(zip(blocks, counts)):
         if count == 0:
             continue
         env = task.make_env(env_base.replace(initial_state=start))
         part = collect(env, init, apply, jax.random.PRNGKey(seed * 1000 + i), count,
-                       execution_noise_std=execution_noise_std)
+                       execution_noise_std=level)
         obs.append(part.observations)
         actions.append(part.actions)
     text = describe(description or ", ".join(name for name, _, _ in sources), num_episodes, len(sources),

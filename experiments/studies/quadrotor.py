@@ -79,8 +79,11 @@ class Args:
     """the cloned controller: lee (re-tuned gains) or lee_firmware"""
     expert_episodes: int = 128
     """expert episodes (half on the reference, half from random starts)"""
-    expert_noise: float = 0.05
-    """std of the expert's Gaussian execution noise (normalised motor command); labels stay clean"""
+    expert_noise: tuple[float, ...] = (0.4,)
+    """std of the expert's Gaussian execution noise (normalised motor command); several: episodes at
+    each level in equal shares (uavjax.experts.build); labels stay clean. DAgger rounds execute with
+    the first level. Measured (docs/quadrotor.md): 0.05 left the clone crashing on 28 of 64
+    randomised agile episodes, 0.2 on 10, 0.4 on none"""
     training_families: tuple[str, ...] = ()
     """reference families drawn in training (QuadrotorConfig.training_families; empty: all four)"""
     integral_observation: bool = False
@@ -137,12 +140,14 @@ def describe(args: Args) -> str:
 def _expert(args: Args, env, path: Path, log):
     from uavjax import experts
 
+    levels = experts.noise_levels(args.expert_noise)
+    noise = levels[0] if len(levels) == 1 else list(levels)
     wanted = {"source": args.expert, "num_episodes": args.expert_episodes,
-              "execution_noise_std": args.expert_noise, "seed": 0, "env": env.to_dict()}
+              "execution_noise_std": noise, "seed": 0, "env": env.to_dict()}
     t = time.perf_counter()
     data, reused = experts.load_or_build(path, wanted, lambda: experts.build(
         env, [experts.controller_expert(args.expert, env)], args.expert_episodes,
-        execution_noise_std=args.expert_noise, description=experts.QUADROTOR_EXPERTS[args.expert]))
+        execution_noise_std=noise, description=experts.QUADROTOR_EXPERTS[args.expert]))
     log(f"[quadrotor] expert: reusing {path}" if reused else
         f"[quadrotor] expert: {args.expert_episodes} episodes in {time.perf_counter() - t:.0f} s -> {path}")
     return data
@@ -199,7 +204,7 @@ def _dagger_data(args: Args, config, dataset, seed_dirs, path: Path, round_: int
     policies = [uavjax.load_policy(d) for d in seed_dirs]
     wanted = {"source": f"DAgger round {round_} of {args.expert}", "base_episodes": dataset.num_episodes,
               "policies_sha256": [p.params_sha256 for p in policies], "episodes": args.dagger_episodes,
-              "expert_share": args.dagger_expert_share, "execution_noise_std": args.expert_noise}
+              "expert_share": args.dagger_expert_share, "execution_noise_std": args.expert_noise[0]}
     found = experts.find(path, wanted)
     if found is not None:
         log(f"[quadrotor] DAgger round {round_}: reusing {path}")
@@ -211,7 +216,7 @@ def _dagger_data(args: Args, config, dataset, seed_dirs, path: Path, round_: int
     for i, policy in enumerate(policies):
         n = args.dagger_episodes // len(policies) + (i < args.dagger_episodes % len(policies))
         part, crashed = experts.relabel(env, expert, experts.from_policy(policy), jax.random.PRNGKey(
-            10_000 * round_ + i), n, args.dagger_expert_share, args.expert_noise)
+            10_000 * round_ + i), n, args.dagger_expert_share, args.expert_noise[0])
         obs.append(np.asarray(part.observations)[~crashed])
         actions.append(np.asarray(part.actions)[~crashed])
         crashed_total += int(crashed.sum())

@@ -59,13 +59,21 @@ def settings(data: dict) -> str:
                          f"{t['run']:.0f} s ({len(run['dirs'])} seeds side by side)")
     return (f"Training: references drawn per episode from the training distribution, random starts, "
             f"{args['num_envs']} envs per seed, 10-ms steps, {args['episode_steps']}-step episodes; BC "
-            f"agents clone `{args['expert']}` ({args['expert_episodes']} expert episodes, {args['bc_steps']} "
-            f"BC updates) and continue for {args['bc_episodes']} episodes with TD3+BC (α 0.1, actor lr "
+            f"agents clone `{args['expert']}` ({args['expert_episodes']} expert episodes{_noise(args)}, "
+            f"{args['bc_steps']} BC updates) and continue for {args['bc_episodes']} episodes with TD3+BC (α 0.1, actor lr "
             f"1e-5); from-scratch agents train {args['scratch_episodes']} episodes under their defaults. "
             + ("Observation with the position error's integral. " if args["integral_observation"] else "")
             + "Times: " + "; ".join(parts) + ". Scores: 10-s episodes on the evaluation references "
             "(ramped in from rest over 3 s), started on the reference; errors averaged over the episodes "
             "that did not crash.")
+
+
+def _noise(args: dict) -> str:
+    """The expert's execution noise as the report states it (absent from records older than it)."""
+    if "expert_noise" not in args:
+        return ""
+    levels = args["expert_noise"] if isinstance(args["expert_noise"], (list, tuple)) else [args["expert_noise"]]
+    return " executed with noise σ " + " / ".join(f"{x:g}" for x in levels)
 
 
 def verdicts(data: dict) -> str:

@@ -72,8 +72,10 @@ TASKS: dict[str, Task] = {
         name="quadrotor", config_type=QuadrotorConfig, env_type=quad.QuadrotorEnv,
         action_size=quad.ACTION_SIZE, action_bound=1.0, observation_size=_quadrotor_observation_size,
         actor_observation_size=quad.actor_observation_size, input_scale=quad.observation_scale,
-        # On the reference, and perturbed around it (the states a slightly wrong student visits).
-        expert_starts=("reference", "random"), expert_noise=0.05, without_action_noise=lambda c: c,
+        # On the reference, and perturbed around it (the states a slightly wrong student visits);
+        # noise 0.4 so that the data holds Lee's answer to large errors too (with 0.05 the clone
+        # crashed on 28 of 64 randomised agile figure-8s, with 0.4 on none: docs/quadrotor.md).
+        expert_starts=("reference", "random"), expert_noise=0.4, without_action_noise=lambda c: c,
         can_terminate=True),
 }
 
