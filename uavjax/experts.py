@@ -309,8 +309,8 @@ def build(env_config, sources: Sequence[Expert], num_episodes: int, *,
     the expert's answer to the states a student's errors lead to (DART, Laskey et al. 2017).
     The episodes are split as evenly as possible over the blocks (source, level, start) for every
     source, noise level and start of :data:`STARTS` (the first blocks take the remainder); block
-    ``i`` is collected with :func:`collect` from ``PRNGKey(1000 · seed + i)``. ``description`` names the sources in the
-    metadata's description (default: their names). The metadata holds ``metadata``, the
+    ``i`` is collected with :func:`collect` from ``PRNGKey(1000 · seed + i)``. ``description`` names
+    the sources in the metadata's description (default: their names). The metadata holds ``metadata``, the
     ``description``, the collection ``env``, ``num_episodes``, ``execution_noise_std`` and ``starts``
     (episodes per start).
     """
@@ -320,10 +320,8 @@ def build(env_config, sources: Sequence[Expert], num_episodes: int, *,
     if execution_noise_std is None:
         execution_noise_std = task.expert_noise
     levels = noise_levels(execution_noise_std)
-    if len(levels) == 1:
-        execution_noise_std = levels[0]
-    else:
-        execution_noise_std = list(levels)
+    # One level is stored as the number it always was, so that earlier datasets still match.
+    execution_noise_std = levels[0] if len(levels) == 1 else list(levels)
     env_base = task.without_action_noise(env_config)
     blocks = [(source, level, start) for source in sources for level in levels
               for start in task.expert_starts]
