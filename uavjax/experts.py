@@ -281,6 +281,13 @@ def noise_levels(execution_noise_std: float | Sequence[float]) -> tuple[float, .
     return levels
 
 
+def noise_record(execution_noise_std: float | Sequence[float]) -> float | list[float]:
+    """``execution_noise_std`` as :func:`build` stores it in the metadata: one level as the number it
+    always was (so that datasets written before levels existed still match), several as a list."""
+    levels = noise_levels(execution_noise_std)
+    return levels[0] if len(levels) == 1 else list(levels)
+
+
 def describe(source: str, num_episodes: int, num_sources: int,
              execution_noise_std: float | Sequence[float], task: str = "paper") -> str:
     """The description :func:`build` stores for these settings (``source`` names the experts)."""
@@ -320,8 +327,7 @@ def build(env_config, sources: Sequence[Expert], num_episodes: int, *,
     if execution_noise_std is None:
         execution_noise_std = task.expert_noise
     levels = noise_levels(execution_noise_std)
-    # One level is stored as the number it always was, so that earlier datasets still match.
-    execution_noise_std = levels[0] if len(levels) == 1 else list(levels)
+    execution_noise_std = noise_record(levels)
     env_base = task.without_action_noise(env_config)
     blocks = [(source, level, start) for source in sources for level in levels
               for start in task.expert_starts]

@@ -140,8 +140,7 @@ def describe(args: Args) -> str:
 def _expert(args: Args, env, path: Path, log):
     from uavjax import experts
 
-    levels = experts.noise_levels(args.expert_noise)
-    noise = levels[0] if len(levels) == 1 else list(levels)
+    noise = experts.noise_record(args.expert_noise)
     wanted = {"source": args.expert, "num_episodes": args.expert_episodes,
               "execution_noise_std": noise, "seed": 0, "env": env.to_dict()}
     t = time.perf_counter()
