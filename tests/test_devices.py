@@ -28,7 +28,8 @@ print(json.dumps({{"actor": leaves, "eval": r.logs["eval"]["position_mae"]}}))
 
 
 def test_two_devices_match_one(tmp_path):
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "")
+                                      + " --xla_force_host_platform_device_count=2").strip())
     code = SCRIPT.format(tests=str(REPO / "tests"), out=str(tmp_path / "two"))
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
                           text=True, timeout=600)

@@ -3,7 +3,7 @@
 One smoke sweep runs once for the module (a subprocess, as a user runs it) into a temporary directory;
 the tests then check its outputs, that report.md carries exactly the numbers of metrics.json, that a
 rerun does nothing new, the evaluate CLI, and both notebooks (executed with nbclient against the
-sweep directory). The subprocesses compile with ``--xla_backend_optimization_level=0``: the smoke
+sweep directory). The subprocesses inherit ``--xla_backend_optimization_level=0`` from ``conftest.py``: the smoke
 programs run for well under a second, so XLA's optimisation passes would only cost compile time.
 """
 from __future__ import annotations
@@ -26,7 +26,6 @@ CONDITIONS = ("exp2_clean", "exp3_disturbed", "exp4_dt0.05")
 
 def _env() -> dict:
     env = dict(os.environ)
-    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     return env
 
@@ -318,13 +317,13 @@ def _execute(notebook: Path, env: dict[str, str]) -> None:
 
 def test_paper_figures_notebook(sweep_dir):
     _execute(REPO / "notebooks" / "paper_figures.ipynb",
-             {"UAVJAX_SWEEP_DIR": str(sweep_dir), "XLA_FLAGS": _env()["XLA_FLAGS"]})
+             {"UAVJAX_SWEEP_DIR": str(sweep_dir), "XLA_FLAGS": _env().get("XLA_FLAGS", "")})
 
 
 def test_quickstart_notebook(tmp_path):
     _execute(REPO / "notebooks" / "quickstart.ipynb",
              {"UAVJAX_NOTEBOOK_SMOKE": "1", "UAVJAX_QUICKSTART_OUT": str(tmp_path / "quickstart"),
-              "XLA_FLAGS": _env()["XLA_FLAGS"]})
+              "XLA_FLAGS": _env().get("XLA_FLAGS", "")})
     assert (tmp_path / "quickstart" / "td3_bc" / "seed_0" / "policy" / "policy.json").exists()
 
 
