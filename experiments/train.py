@@ -26,7 +26,9 @@ and writes ``grid_ranking.md``/``.json`` and ``grid_eval_mae.png`` beside them
 one machine or several: each runs the same command with its own I and trains its contiguous share of
 the seeds, writing the same ``seed_<i>/`` outputs a one-process run would (checkpoints per process in
 ``checkpoints/process_<I>_of_<P>/``); process 0 waits for every seed's outputs in ``--out`` and
-prints them all. On one machine give each process its share of the cores with ``--devices``.
+prints them all. With ``--coordinator HOST:PORT`` the processes form one ``jax.distributed`` cluster
+and process 0 gathers the results with a collective instead (no shared ``--out`` needed). On one
+machine give each process its share of the cores with ``--devices``.
 
 An ``--out`` that holds a run of another config (or other seeds, or other expert data) is refused,
 naming the differing fields, unless ``--overwrite`` is given; ``--no-resume`` starts this same run over.
@@ -115,6 +117,10 @@ class Options:
     --out: process 0 then waits for every seed and prints them all)"""
     process_id: int = 0
     """this process's index in [0, --num-processes)"""
+    coordinator: str | None = None
+    """with --num-processes: HOST:PORT of process 0 (the same in every process; process 0 listens on
+    it): the processes join one jax.distributed cluster and process 0 gathers every seed's results
+    through it, so --out need not be shared (without it the processes are independent)"""
     wait_for_all: bool = True
     """with --num-processes: process 0 waits for every seed's outputs in --out and prints them all
     (--no-wait-for-all where the processes do not share --out)"""
@@ -252,6 +258,8 @@ def train(options: Options) -> int:
     from uavjax.runner import run_training
 
     started = time.time()
+    if options.coordinator is not None:
+        _join_cluster(options)
     try:
         config, seeds, expert, grid, process = prepare(options)
     except OSError as e:  # an unusable --out (or a full disk) before anything ran: a bad argument
@@ -278,15 +286,34 @@ def train(options: Options) -> int:
               f"ranking in {ranked.files[0]}")
     print(f"compile {result.compile_seconds:.1f} s, run {result.run_seconds:.1f} s, "
           f"checkpoints {result.checkpoint_seconds:.1f} s")
-    if process is not None and process.index == 0 and options.wait_for_all:
+    every = None
+    if options.coordinator is not None:  # every process takes part in the collective
+        from uavjax.processes import gather_outputs
+
+        every = gather_outputs(result.metrics)
+    elif process is not None and process.index == 0 and options.wait_for_all:
         from uavjax.processes import wait_for_outputs
 
         print(f"waiting for the other {process.count - 1} process(es) to write their seeds in "
               f"{result.run_dir} ...", file=sys.stderr)
         every = wait_for_outputs(result.run_dir, seeds, since=started)
+    if every is not None and process.index == 0:
         print(f"all {process.count} processes: " + ", ".join(
             f"seed {m['seed']} {m['evaluation']['position']['mae']['overall']:.4f}" for m in every))
     return 0
+
+
+def _join_cluster(options: Options) -> None:
+    """``--coordinator``: join the run's jax.distributed cluster before jax starts its backends."""
+    from uavjax.processes import join_cluster
+
+    process = _process_share(options)
+    if process is None:
+        raise UsageError("--coordinator needs --num-processes > 1 (the processes of one cluster)")
+    try:
+        join_cluster(options.coordinator, process)
+    except ValueError as e:
+        raise UsageError(str(e).replace("coordinator =", "--coordinator =")) from e
 
 
 def _process_share(options: Options):

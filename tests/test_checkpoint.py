@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -248,3 +249,28 @@ def test_metadata_is_plain_json(tmp_path, state):
     assert meta["seeds"] == list(SEEDS) and len(meta["sha256"]) == 64
     assert meta["leaves"][0]["path"].startswith(".agent.actor")
     assert not any(name.endswith((".pkl", ".pickle")) for name in os.listdir(step_dir))
+
+
+def test_a_cluster_members_helper_process_writes_the_same_checkpoint(tmp_path, state):
+    """ClusterCheckpointer (a jax.distributed member's checkpointer) hands its saves to a helper
+    process: the files are those of a plain Checkpointer (a plain one restores them exactly; same
+    digest), keep-last-N holds, and a bad step reaches the member as CheckpointWriteError."""
+    from uavjax.checkpoint import CheckpointWriteError
+    from uavjax.cluster_checkpoint import ClusterCheckpointer
+
+    with ClusterCheckpointer(tmp_path / "cluster", keep=2) as ckpt:
+        for step in range(3):
+            ckpt.save(step, state, config=CONFIG, seeds=SEEDS, logs=LOGS, extra={"k": 1})
+        assert ckpt.steps == [1, 2]
+        assert ckpt._writer.submit(os.getpid).result() != os.getpid()  # written elsewhere
+    with ClusterCheckpointer(tmp_path / "broken") as ckpt:
+        shutil.rmtree(tmp_path / "broken")
+        (tmp_path / "broken").write_text("a file where the directory was")
+        with pytest.raises(CheckpointWriteError, match="writing checkpoint step 4 .* no complete checkpoint"):
+            ckpt.save(4, state, config=CONFIG, seeds=SEEDS)
+    save(tmp_path / "plain", state, step=2)
+    restored = restore(tmp_path / "cluster", state)
+    assert restored.step == 2 and restored.extra == {"k": 1}
+    assert_identical(restored.state, state)
+    with Checkpointer(tmp_path / "cluster") as a, Checkpointer(tmp_path / "plain") as b:
+        assert a.read_meta(2)["sha256"] == b.read_meta(2)["sha256"]

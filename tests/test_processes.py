@@ -1,7 +1,9 @@
 """A run shared by two processes (``experiments.train --num-processes 2``) gives the one-process run's
 seeds: each process trains its share, the outputs land where one process would put them, process 0
-reports every seed, and the same commands resume from each process's own checkpoints."""
+reports every seed (gathered through a jax.distributed cluster, or through the files), and the same
+commands resume from each process's own checkpoints."""
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -30,11 +32,18 @@ def _flags() -> list[str]:
     return flags
 
 
-def _run_two(out: Path) -> list[str]:
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def _run_two(out: Path, cluster: bool) -> list[str]:
     env = dict(os.environ, PYTHONPATH=str(REPO))
+    coordinator = ["--coordinator", f"localhost:{_free_port()}"] if cluster else []
     procs = [subprocess.Popen([sys.executable, "-m", "experiments.train", *_flags(), "--seeds", "3",
                                "--out", str(out), "--devices", "1", "--no-progress",
-                               "--num-processes", "2", "--process-id", str(i)],
+                               "--num-processes", "2", "--process-id", str(i), *coordinator],
                               cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for i in range(2)]
     outputs = []
@@ -46,7 +55,7 @@ def _run_two(out: Path) -> list[str]:
 
 
 def test_two_processes_give_the_one_process_run(tmp_path):
-    first = _run_two(tmp_path / "two")
+    first = _run_two(tmp_path / "two", cluster=True)  # one jax.distributed cluster of 2 processes
     one = run_training(CONFIG, 3, tmp_path / "one", progress=False)
     run_dir = tmp_path / "two" / "td3"
     # Seeds 0, 1 in process 0 and seed 2 in process 1: each process compiles the program for its own
@@ -58,14 +67,19 @@ def test_two_processes_give_the_one_process_run(tmp_path):
             np.testing.assert_allclose(np.asarray(b), np.asarray(a)[seed], rtol=1e-4, atol=1e-6)
     maes = [m["evaluation"]["position"]["mae"]["overall"] for m in one.metrics]
     assert "seed 0:" in first[0] and "seed 1:" in first[0] and "seed 2:" in first[1]
-    # process 0 waits for the other and prints every seed
-    summary = next(line for line in first[0].splitlines() if line.startswith("all 2 processes"))
-    assert summary == "all 2 processes: " + ", ".join(f"seed {s} {m:.4f}" for s, m in enumerate(maes))
-    assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == ["process_0_of_2",
-                                                                         "process_1_of_2"]
-    # The same commands again resume each process from its own last checkpoint: nothing compiled.
-    again = _run_two(tmp_path / "two")
+    # process 0 gathers the other's seeds through the cluster and prints every seed
+    expected = "all 2 processes: " + ", ".join(f"seed {s} {m:.4f}" for s, m in enumerate(maes))
+    assert [line for line in first[0].splitlines() if line.startswith("all 2 processes")] == [expected]
+    assert not any(line.startswith("all 2 processes") for line in first[1].splitlines())
+    # each process wrote its own checkpoints (in a cluster orbax would by default write from process 0)
+    ckpts = run_dir / "checkpoints"
+    assert sorted(p.name for p in ckpts.iterdir()) == ["process_0_of_2", "process_1_of_2"]
+    assert all(any((ckpts / name).glob("*/state")) for name in ("process_0_of_2", "process_1_of_2"))
+    # The same commands again, as independent processes, resume each from its own last checkpoint
+    # (nothing compiled), and process 0 reads the other's seeds from the files.
+    again = _run_two(tmp_path / "two", cluster=False)
     assert all("compile 0.0 s" in out for out in again)
+    assert [line for line in again[0].splitlines() if line.startswith("all 2 processes")] == [expected]
 
 
 def test_share_is_contiguous_and_complete():
@@ -86,7 +100,9 @@ def test_bad_shares_are_refused(index, count, match):
     (["--num-processes", "2", "--process-id", "2"], "--process-id = 2 is invalid: allowed an integer in [0, 1]"),
     (["--num-processes", "0"], "--num-processes = 0 is invalid"),
     (["--num-processes", "3", "--seeds", "2"], "--seeds = 2 cannot be shared by --num-processes = 3"),
-    (["--num-processes", "2", "--grid", "actor_lr=1e-4,3e-4"], "--grid with --num-processes > 1")])
+    (["--num-processes", "2", "--grid", "actor_lr=1e-4,3e-4"], "--grid with --num-processes > 1"),
+    (["--coordinator", "localhost:12355"], "--coordinator needs --num-processes > 1"),
+    (["--num-processes", "2", "--coordinator", "localhost"], "--coordinator = 'localhost' is invalid")])
 def test_the_command_line_refuses_a_bad_share(flags, message, tmp_path, capsys):
     from experiments import train
 

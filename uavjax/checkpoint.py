@@ -27,12 +27,11 @@ Guarantees, and what each rests on:
 * Exact structure: the target pytree's key paths, shapes and dtypes must equal the recorded ones; the
   restored leaves are put back with the target's treedef, so the result has the exact structure
   (including static fields) of the target.
-* Same run only: a checkpoint of another config (or other seeds, another expert dataset, another
-  hyperparameter grid, recorded in ``extra["grid"]``) is
-  rejected by :class:`ConfigMismatchError`, which names the differing fields. A field the checkpoint
-  does not know (added to the config code later) counts as the same when it holds its default value.
-  (Changes to the training *code* are not detected: resuming across them is the user's call.)
-* No pickle anywhere: arrays go through tensorstore, metadata through JSON.
+* Same run only: a checkpoint of another config (or other seeds, expert dataset, hyperparameter
+  grid, recorded in ``extra["grid"]``) is rejected by :class:`ConfigMismatchError`, which names the
+  differing fields. A field the checkpoint does not know (added to the config code later) counts as
+  the same when it holds its default value. (Changes to the training *code* are not detected.)
+* No pickle in the files: arrays go through tensorstore, metadata through JSON.
 * A failed write (disk full, no permission) raises :class:`CheckpointWriteError` naming the step and
   the latest complete checkpoint, which stays intact; the failed step's temporary directory is removed.
 * Saves are synchronous: when :meth:`Checkpointer.save` returns the step is on disk, so the caller may
@@ -56,7 +55,7 @@ import jax
 import numpy as np
 
 from uavjax.config import TrainConfig
-from uavjax.io import array_digest, to_jsonable
+from uavjax.io import array_digest, host_copy, to_jsonable  # host_copy: re-exported
 from uavjax.validation import is_integer
 
 FORMAT_VERSION = 1
@@ -101,18 +100,6 @@ class Checkpoint:
 
 
 # -- helpers --------------------------------------------------------------------------------------
-def host_copy(x) -> np.ndarray:
-    """A numpy copy of ``x`` that leaves no numpy view behind on a device buffer.
-
-    ``np.asarray(jax_array)`` caches a zero-copy view on the array (on CPU); while it exists XLA cannot
-    take the buffer over when it is donated and copies it instead, so saving a checkpoint would undo
-    the memory saving of donation. Copying from a temporary single-device view avoids that.
-    """
-    if isinstance(x, jax.Array) and x.is_fully_addressable and len(x.addressable_shards) == 1:
-        return np.array(x.addressable_data(0), copy=True)
-    return np.array(x, copy=True)
-
-
 def _canonical(obj: Any) -> bytes:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=True).encode()
 
@@ -211,14 +198,28 @@ class Checkpointer:
         self._ocp = ocp
         self.directory = Path(directory).absolute()
         self.keep = keep
+        multiprocessing, items = {}, dict(item_names=_ITEMS)
+        if jax.process_count() > 1:
+            # One process of a jax.distributed cluster (uavjax.processes): its checkpoints are its
+            # own, so orbax must act for this process alone (by default it writes from process 0
+            # and synchronises every process). NumPy arrays it still writes from process 0 only:
+            # uavjax.cluster_checkpoint writes a member's checkpoints from a helper process.
+            me = jax.process_index()
+            alone = ocp.options.MultiprocessingOptions(
+                primary_host=me, active_processes={me}, barrier_sync_key_prefix=f"uavjax_process_{me}")
+            multiprocessing = dict(multiprocessing_options=alone)
+            items = dict(item_handlers={"state": ocp.StandardCheckpointHandler(multiprocessing_options=alone),
+                                        "meta": ocp.JsonCheckpointHandler(multiprocessing_options=alone)})
+            self.directory.mkdir(parents=True, exist_ok=True)  # orbax cannot create it in this mode
         options = ocp.CheckpointManagerOptions(
             enable_async_checkpointing=False,  # a save is on disk when save() returns (see module doc)
             preservation_policy=ocp.checkpoint_managers.LatestN(n=keep),
             cleanup_tmp_directories=True,  # leftovers of a crashed save
-            create=True,
+            create=not multiprocessing,
+            **multiprocessing,
         )
         with _quiet_orbax():
-            self._manager = ocp.CheckpointManager(self.directory, options=options, item_names=_ITEMS)
+            self._manager = ocp.CheckpointManager(self.directory, options=options, **items)
         _remove_unfinished(self.directory)  # of a crashed or failed save (never listed as steps)
 
     # -- context manager ----------------------------------------------------------------------------
@@ -272,6 +273,10 @@ class Checkpointer:
         meta = json.loads(_canonical(meta))  # exactly what the JSON file will give back
         meta["sha256"] = _digest(meta, host)
         flat = {f"leaf_{i:05d}": a for i, a in enumerate(host)}
+        return self._write(step, flat, meta)
+
+    def _write(self, step: int, flat: dict, meta: dict) -> Path:
+        """Write the arrays ``flat`` and the metadata ``meta`` as step ``step`` (one orbax save)."""
         ocp = self._ocp
         threads_before = set(threading.enumerate())
         try:

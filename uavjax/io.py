@@ -26,6 +26,19 @@ import numpy as np
 Writer = Callable[[BinaryIO], None]
 
 
+def host_copy(x) -> np.ndarray:
+    """A numpy copy of ``x`` (a jax or numpy array) that leaves no numpy view behind on a device buffer.
+
+    ``np.asarray(jax_array)`` caches a zero-copy view on the array (on CPU); while it exists XLA cannot
+    take the buffer over when it is donated and copies it instead, so saving a checkpoint would undo
+    the memory saving of donation. Copying from a temporary single-device view avoids that.
+    """
+    shards = getattr(x, "addressable_shards", None)  # a jax.Array (this module does not import jax)
+    if shards is not None and len(shards) == 1 and x.is_fully_addressable:
+        return np.array(x.addressable_data(0), copy=True)
+    return np.array(x, copy=True)
+
+
 def atomic_write(path: str | os.PathLike, data: bytes | str | Writer) -> Path:
     """Replace ``path`` by ``data`` at once (see the module docstring) and return the path.
 
@@ -147,5 +160,5 @@ def array_digest(arrays: Iterable[np.ndarray], *, with_dtype: bool, head: bytes 
     return h.hexdigest()
 
 
-__all__ = ["array_digest", "atomic_text", "atomic_write", "bytes_digest", "file_digest", "json_digest",
+__all__ = ["array_digest", "atomic_text", "atomic_write", "bytes_digest", "file_digest", "host_copy", "json_digest",
            "read_json", "to_jsonable", "write_json"]

@@ -19,14 +19,16 @@ from typing import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from uavjax.envs.dynamics import ACTION_BOUND, ACTION_SIZE
 
 FRAME_FEATURES = 18
 
 # Typical magnitudes on the paper's task (m, m/s, rad, rad/s, m, m/s); dividing by them keeps
-# every input near unit scale, which matters for a tanh actor initialised near zero.
-_SCALE = jnp.array([1.0] * 3 + [1.0] * 3 + [1.0] * 3 + [5.0] * 3 + [3.0] * 3 + [1.0] * 3, jnp.float32)
+# every input near unit scale, which matters for a tanh actor initialised near zero. (A NumPy
+# constant: importing the module must not start jax's backends, see uavjax.processes.join_cluster.)
+_SCALE = np.array([1.0] * 3 + [1.0] * 3 + [1.0] * 3 + [5.0] * 3 + [3.0] * 3 + [1.0] * 3, np.float32)
 
 
 def input_features(window: jax.Array, dt: float, input_scale: tuple[float, ...] | None) -> jax.Array:

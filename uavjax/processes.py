@@ -2,19 +2,22 @@
 
 Every process runs the same command (same config, seeds and output directory) with its own
 :class:`ProcessShare`; it trains only its contiguous share of the seeds (:func:`share`), in its own
-compiled program on its own cores, and writes its seeds' ``seed_<i>/`` outputs exactly as a
+compiled program on its own devices, and writes its seeds' ``seed_<i>/`` outputs exactly as a
 one-process run would, with its checkpoints in ``checkpoints/process_<i>_of_<n>/`` (the same command
 with the same share resumes it). A seed's result does not depend on the process that trains it, nor on
 how many there are (to the float tolerance of another vmapped batch size,
-``tests/test_processes.py``). Process 0 can wait for every seed's outputs (:func:`wait_for_outputs`,
-through the file system) to report them all.
+``tests/test_processes.py``).
 
-Why not ``jax.distributed`` and one program over every process's devices: the seeds are independent,
-so such a program would have nothing to communicate, and orbax, which writes the checkpoints, only
-saves arrays that span processes once ``jax.distributed`` is up (a process's own arrays are refused,
-and NumPy arrays are written by process 0 alone), so a checkpoint per process, each with its SHA-256
-over the bytes it holds, would no longer be possible. Independent processes keep checkpoints, resume
-and the integrity check exactly as in one process, and let a failed process be rerun alone.
+The processes can be independent, or members of one ``jax.distributed`` cluster
+(:func:`join_cluster`: JAX's coordination service, CPU collectives over gloo, the same code across
+machines or on GPU nodes). Independent, process 0 learns of the others' results through the file
+system (:func:`wait_for_outputs`, a shared output directory); in a cluster it gathers them with one
+collective (:func:`gather_outputs`), so the machines need not share a file system, and a process that
+is missing makes the others fail at start rather than wait. Either way each process compiles its own
+program over its local devices: the seeds need no communication, so a program spanning every
+process's devices would have nothing to send. Checkpoints stay one per process, each written by its
+own process alone (orbax restricted to that process, :class:`uavjax.checkpoint.Checkpointer`) with its
+SHA-256 over the bytes it holds.
 """
 from __future__ import annotations
 
@@ -86,4 +89,51 @@ def wait_for_outputs(run_dir: str | Path, seeds: Sequence[int], since: float, ti
         time.sleep(poll)
 
 
-__all__ = ["ProcessShare", "share", "wait_for_outputs"]
+def join_cluster(coordinator: str, process: ProcessShare, timeout: int = 300) -> None:
+    """Make this process member ``process.index`` of a ``jax.distributed`` cluster of
+    ``process.count`` processes whose coordinator (process 0) listens at ``coordinator``
+    (``"host:port"``; process 0 binds it, the others connect to it). Call before jax computes anything.
+
+    On CPUs the collectives go over gloo (TCP), so the cluster works across machines as on one.
+
+    Raises:
+      ValueError: ``coordinator`` is not ``host:port``.
+      RuntimeError: jax has already started its backends, or (after ``timeout`` seconds) not every
+        process joined.
+    """
+    host, _, port = str(coordinator).rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"coordinator = {coordinator!r} is invalid: allowed host:port with a port in "
+                         "[1, 65535] (process 0's address, e.g. 10.0.0.1:12355 or localhost:12355)")
+    import jax
+
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(coordinator_address=coordinator, num_processes=process.count,
+                               process_id=process.index, initialization_timeout=timeout)
+
+
+def in_cluster() -> bool:
+    """Whether this process is one of several in a ``jax.distributed`` cluster."""
+    import jax
+
+    return jax.process_count() > 1
+
+
+def gather_outputs(metrics: Sequence[dict]) -> list[dict]:
+    """Every process's ``metrics`` (its seeds' ``metrics.json`` contents, in its seeds' order),
+    concatenated in process order, which is seed order (:func:`share` is contiguous), on every
+    process of the cluster: one all-gather of the JSON bytes. Every process must call it."""
+    import numpy as np
+    from jax.experimental import multihost_utils
+
+    from uavjax.io import to_jsonable
+
+    data = np.frombuffer(json.dumps(to_jsonable(list(metrics))).encode(), np.uint8)
+    sizes = np.asarray(multihost_utils.process_allgather(np.array([data.size], np.int32))).reshape(-1)
+    padded = np.zeros(int(sizes.max()), np.uint8)
+    padded[:data.size] = data
+    every = np.asarray(multihost_utils.process_allgather(padded))
+    return [m for row, n in zip(every, sizes) for m in json.loads(row[:n].tobytes().decode())]
+
+
+__all__ = ["ProcessShare", "gather_outputs", "in_cluster", "join_cluster", "share", "wait_for_outputs"]

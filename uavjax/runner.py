@@ -47,6 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavjax import evaluation, experts
+from uavjax.cluster_checkpoint import open_checkpointer
 from uavjax.checkpoint import Checkpointer, CheckpointError, ConfigMismatchError, expert_digest, host_copy
 from uavjax.config import TrainConfig
 from uavjax.envs.tasks import task_of
@@ -186,6 +187,8 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
         or ``(index, count)``; every process makes the same call with its own index): it trains its
         contiguous share of ``seeds``, writes their outputs where one process would and keeps its
         checkpoints in ``checkpoints/process_<index>_of_<count>/``; the result holds that share.
+        In a ``jax.distributed`` cluster (:func:`uavjax.processes.join_cluster`) it is required and
+        must be this process's place in the cluster.
 
     Raises:
       ConfigMismatchError: the directory holds another run (and ``overwrite`` is off).
@@ -203,6 +206,12 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                          ">= 0 or None")
     if process is not None and not isinstance(process, ProcessShare):
         process = ProcessShare(*process)
+    if jax.process_count() > 1 and (process is None or (process.index, process.count)
+                                    != (jax.process_index(), jax.process_count())):
+        # every process of the cluster would otherwise train the same seeds into the same files
+        raise ValueError(f"process = {process} is invalid in a jax.distributed cluster of "
+                         f"{jax.process_count()} processes: allowed ProcessShare("
+                         f"{jax.process_index()}, {jax.process_count()}), this process's place in it")
     seeds = process_seeds(seeds, process)  # all of them, or this process's share
     grid = as_grid(grid)
     run_hp = None if grid is None else grid.run_hyperparams(config, len(seeds))  # validates the points
@@ -215,7 +224,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
     run_seeds = [s for _ in range(S // len(seeds)) for s in seeds]
     labels = None if grid is None else [f"{rid} seed {s}" for rid in grid.run_ids for s in seeds]
 
-    with Checkpointer(ckpt_dir, keep=keep_checkpoints) as ckpt:
+    with open_checkpointer(ckpt_dir, keep=keep_checkpoints) as ckpt:
         prepare_run_dir(ckpt, run_dir, config, seeds, expert_sha, resume=resume, overwrite=overwrite,
                          progress=progress, grid=grid_json)
         programs = _program_entry(config, S, expert)

@@ -1,0 +1,68 @@
+"""Checkpoints of one process of a ``jax.distributed`` cluster, written by a helper process outside it.
+
+In a cluster (:func:`uavjax.processes.join_cluster`) each process holds only its own seeds and keeps
+its own checkpoints. orbax, though, writes NumPy arrays from process 0 of a cluster only and refuses a
+process's own (host-local) ``jax.Array``: inside a cluster, process 1's arrays would never reach the
+disk. So a member hands each save to one helper process of its own, started with ``spawn`` and
+outside the cluster, which writes it with a plain :class:`~uavjax.checkpoint.Checkpointer`: the same
+format, directory, atomic rename and checksum as a one-process run, so a cluster's checkpoints resume
+in independent processes and the other way round (``tests/test_processes.py``). Reads, which orbax
+allows, stay in the member. The arrays cross to the helper through a pipe (pickled in memory; the
+files hold no pickle).
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import os
+from pathlib import Path
+
+import jax
+
+from uavjax.checkpoint import Checkpointer, CheckpointWriteError
+
+
+class ClusterCheckpointer(Checkpointer):
+    """A :class:`~uavjax.checkpoint.Checkpointer` whose saves a helper process writes (module doc)."""
+
+    def __init__(self, directory: str | os.PathLike, keep: int = 3):
+        super().__init__(directory, keep)
+        self._writer = concurrent.futures.ProcessPoolExecutor(
+            max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+            initializer=_open_writer, initargs=(str(self.directory), keep))
+
+    def _write(self, step: int, flat: dict, meta: dict) -> Path:
+        failed = self._writer.submit(_write, step, flat, meta).result()
+        if failed is not None:  # re-raised here: the exception's keyword fields do not pickle
+            message, kept = failed
+            raise CheckpointWriteError(message, step=int(step), kept=kept)
+        return self.step_path(step)
+
+    def close(self) -> None:
+        self._writer.shutdown(wait=True)
+        super().close()
+
+
+def open_checkpointer(directory: str | os.PathLike, keep: int = 3) -> Checkpointer:
+    """The checkpointer for a training run's own checkpoints: a :class:`ClusterCheckpointer` in a
+    ``jax.distributed`` cluster of several processes, a plain one otherwise."""
+    return (ClusterCheckpointer if jax.process_count() > 1 else Checkpointer)(directory, keep)
+
+
+# The helper process's one checkpointer (each helper serves one member's directory).
+_helper: dict[str, Checkpointer] = {}
+
+
+def _open_writer(directory: str, keep: int) -> None:
+    _helper["checkpointer"] = Checkpointer(directory, keep)
+
+
+def _write(step: int, flat: dict, meta: dict) -> tuple[str, int | None] | None:
+    try:
+        _helper["checkpointer"]._write(step, flat, meta)
+    except CheckpointWriteError as e:
+        return str(e), e.kept
+    return None
+
+
+__all__ = ["ClusterCheckpointer", "open_checkpointer"]
