@@ -30,6 +30,7 @@ class ClusterCheckpointer(Checkpointer):
         self._writer = concurrent.futures.ProcessPoolExecutor(
             max_workers=1, mp_context=multiprocessing.get_context("spawn"),
             initializer=_open_writer, initargs=(str(self.directory), keep))
+        self._writer.submit(int)  # start the helper now (its imports take seconds), beside the compile
 
     def _write(self, step: int, flat: dict, meta: dict) -> Path:
         failed = self._writer.submit(_write, step, flat, meta).result()
