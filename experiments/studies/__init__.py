@@ -10,7 +10,8 @@ A study module defines
   and ``out/<name>.md``, and return the data;
 * ``section(data) -> str``: the study's section of a sweep's ``report.md``, rendered from that JSON;
 * ``describe(args) -> str``: one line saying what will run;
-* ``main(argv)``: its command line, ``python -m experiments.studies.<name>``.
+* ``main(argv)``: its command line, ``python -m experiments.studies.<name>``: an ``Options``
+  (a :class:`StudyOptions` with ``out`` and ``args: Args``) run by :func:`command_line`.
 
 :data:`REGISTRY` lists them; ``experiments.sweep --studies NAME …`` runs them after the paper's
 experiments and the report gets one section per study, in the order given.
@@ -20,9 +21,10 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import json
+import sys
 import typing
 from types import ModuleType
-from typing import Any
+from typing import Any, Callable, Sequence
 
 from uavjax.errors import UsageError
 from uavjax.io import to_jsonable
@@ -81,4 +83,33 @@ def sections(results: dict[str, dict]) -> list[str]:
     return [get(name).section(data) for name, data in results.items()]
 
 
-__all__ = ["REGISTRY", "args_dict", "args_from_dict", "get", "output_file", "resolve", "sections"]
+@dataclasses.dataclass(kw_only=True)
+class StudyOptions:
+    """The options of every study's command line; a study's ``Options`` adds ``out`` (its default
+    directory) and ``args`` (its ``Args``, flattened into the command line)."""
+
+    resume: bool = True
+    """continue every training from its latest checkpoint (--no-resume starts over)"""
+    overwrite: bool = False
+    """replace trainings of another configuration found in OUT"""
+
+
+def command_line(options_cls: type, argv: Sequence[str] | None, *, prog: str, description: str,
+                 run: Callable[..., dict], render: Callable[[dict], str], passed: Sequence[str] = ()) -> int:
+    """A study's ``main``: parse ``argv`` into ``options_cls``, ``run(options.args, options.out,
+    resume=…, overwrite=…, log=…)`` (plus each option named in ``passed``), print ``render(data)``
+    (progress goes to stderr); the exit status of :func:`experiments.cli.run_main`."""
+    from experiments.cli import run_main
+
+    def body(options) -> int:
+        data = run(options.args, options.out, resume=options.resume, overwrite=options.overwrite,
+                   log=lambda s: print(s, file=sys.stderr, flush=True),
+                   **{name: getattr(options, name) for name in passed})
+        print(render(data))
+        return 0
+
+    return run_main(options_cls, argv, body, prog=prog, description=description)
+
+
+__all__ = ["REGISTRY", "StudyOptions", "args_dict", "args_from_dict", "command_line", "get", "output_file",
+           "resolve", "sections"]

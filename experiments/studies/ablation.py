@@ -35,7 +35,7 @@ from typing import Annotated, Optional
 import numpy as np
 import tyro
 
-from experiments.studies import args_dict, args_from_dict
+from experiments.studies import StudyOptions, args_dict, args_from_dict, command_line
 from uavjax import algorithms
 from uavjax import experts as _experts
 from uavjax.envs.uav_env import EnvConfig
@@ -333,28 +333,17 @@ def section(data: dict) -> str:
 
 
 @dataclasses.dataclass(kw_only=True)
-class Options:
+class Options(StudyOptions):
     """Does the online phase improve on its expert? (BC only, BC + TD3, BC + TD3+BC, …)"""
 
     out: Path = Path("runs/ablation")
     """output directory (expert data, one training per expert and method, results)"""
-    resume: bool = True
-    """continue every training from its latest checkpoint (--no-resume starts over)"""
-    overwrite: bool = False
-    """replace trainings of another configuration found in OUT"""
     args: Annotated[Args, tyro.conf.arg(name="")] = dataclasses.field(default_factory=Args)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.cli import run_main
-
-    def body(options: Options) -> int:
-        data = run(options.args, options.out, resume=options.resume, overwrite=options.overwrite,
-                   log=lambda s: print(s, file=sys.stderr, flush=True))
-        print(markdown(data, options.args))
-        return 0
-
-    return run_main(Options, argv, body, prog="python -m experiments.studies.ablation", description=__doc__)
+    return command_line(Options, argv, prog="python -m experiments.studies.ablation", description=__doc__,
+                        run=run, render=lambda data: markdown(data, args_from_dict(Args, data["args"])))
 
 
 if __name__ == "__main__":

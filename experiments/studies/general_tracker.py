@@ -37,7 +37,7 @@ from typing import Annotated, Optional
 
 import tyro
 
-from experiments.studies import args_dict
+from experiments.studies import StudyOptions, args_dict, command_line
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.errors import UsageError
 from uavjax.io import atomic_write, read_json, write_json
@@ -302,15 +302,11 @@ def section(data: dict) -> str:
 
 
 @dataclasses.dataclass(kw_only=True)
-class Options:
+class Options(StudyOptions):
     """Train one general tracker and score it on held-out references."""
 
     out: Path = Path("runs/general_tracker")
     """output directory (expert data, training, results)"""
-    resume: bool = True
-    """continue the training from its latest checkpoint (--no-resume starts over)"""
-    overwrite: bool = False
-    """replace a training of another configuration in OUT/td3_lstm_bc/"""
     evaluate_only: bool = False
     """no expert collection and no training: evaluate the saved policies of OUT/td3_lstm_bc/seed_<i>/policy
     (checked against this configuration)"""
@@ -318,16 +314,8 @@ class Options:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.cli import run_main
-
-    def body(options: Options) -> int:
-        data = run(options.args, options.out, resume=options.resume, overwrite=options.overwrite,
-                   evaluate_only=options.evaluate_only, log=lambda s: print(s, file=sys.stderr))
-        print(render(data))
-        return 0
-
-    return run_main(Options, argv, body, prog="python -m experiments.studies.general_tracker",
-                    description=__doc__)
+    return command_line(Options, argv, prog="python -m experiments.studies.general_tracker",
+                        description=__doc__, run=run, render=render, passed=("evaluate_only",))
 
 
 if __name__ == "__main__":

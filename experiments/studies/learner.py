@@ -28,7 +28,7 @@ from typing import Annotated, Optional
 import numpy as np
 import tyro
 
-from experiments.studies import args_dict, args_from_dict
+from experiments.studies import StudyOptions, args_dict, args_from_dict, command_line
 from uavjax.errors import UsageError
 from uavjax.io import atomic_write, write_json
 
@@ -212,28 +212,17 @@ def section(data: dict) -> str:
 
 
 @dataclasses.dataclass(kw_only=True)
-class Options:
+class Options(StudyOptions):
     """The from-scratch learner, element by element (and more envs per seed)."""
 
     out: Path = Path("runs/learner")
     """output directory (one training per row, results)"""
-    resume: bool = True
-    """continue every training from its latest checkpoint (--no-resume starts over)"""
-    overwrite: bool = False
-    """replace trainings of another configuration found in OUT"""
     args: Annotated[Args, tyro.conf.arg(name="")] = dataclasses.field(default_factory=Args)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.cli import run_main
-
-    def body(options: Options) -> int:
-        data = run(options.args, options.out, resume=options.resume, overwrite=options.overwrite,
-                   log=lambda s: print(s, file=sys.stderr, flush=True))
-        print(markdown(data))
-        return 0
-
-    return run_main(Options, argv, body, prog="python -m experiments.studies.learner", description=__doc__)
+    return command_line(Options, argv, prog="python -m experiments.studies.learner", description=__doc__,
+                        run=run, render=markdown)
 
 
 if __name__ == "__main__":

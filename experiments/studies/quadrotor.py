@@ -33,7 +33,7 @@ from typing import Annotated
 
 import tyro
 
-from experiments.studies import args_dict
+from experiments.studies import StudyOptions, args_dict, command_line
 from uavjax.io import atomic_write, write_json
 
 NAME = "quadrotor"
@@ -318,31 +318,19 @@ def section(data: dict) -> str:
 
 
 @dataclasses.dataclass(kw_only=True)
-class Options:
+class Options(StudyOptions):
     """Train TD3-family policies on the quadrotor and score them against Lee's controller."""
 
     out: Path = Path("runs/quadrotor")
     """output directory (expert data, training, results)"""
-    resume: bool = True
-    """continue trainings from their latest checkpoints (--no-resume starts over)"""
-    overwrite: bool = False
-    """replace trainings of other settings found in OUT"""
     args: Annotated[Args, tyro.conf.arg(name="")] = dataclasses.field(default_factory=Args)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.cli import run_main
+    from experiments.studies.quadrotor_report import render
 
-    def body(options: Options) -> int:
-        data = run(options.args, options.out, resume=options.resume, overwrite=options.overwrite,
-                   log=lambda s: print(s, file=sys.stderr))
-        from experiments.studies.quadrotor_report import render
-
-        print(render(data))
-        return 0
-
-    return run_main(Options, argv, body, prog="python -m experiments.studies.quadrotor",
-                    description=__doc__)
+    return command_line(Options, argv, prog="python -m experiments.studies.quadrotor", description=__doc__,
+                        run=run, render=render)
 
 
 if __name__ == "__main__":
