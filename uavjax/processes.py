@@ -112,13 +112,6 @@ def join_cluster(coordinator: str, process: ProcessShare, timeout: int = 300) ->
                                process_id=process.index, initialization_timeout=timeout)
 
 
-def in_cluster() -> bool:
-    """Whether this process is one of several in a ``jax.distributed`` cluster."""
-    import jax
-
-    return jax.process_count() > 1
-
-
 def gather_outputs(metrics: Sequence[dict]) -> list[dict]:
     """Every process's ``metrics`` (its seeds' ``metrics.json`` contents, in its seeds' order),
     concatenated in process order, which is seed order (:func:`share` is contiguous), on every
@@ -136,4 +129,4 @@ def gather_outputs(metrics: Sequence[dict]) -> list[dict]:
     return [m for row, n in zip(every, sizes) for m in json.loads(row[:n].tobytes().decode())]
 
 
-__all__ = ["ProcessShare", "gather_outputs", "in_cluster", "join_cluster", "share", "wait_for_outputs"]
+__all__ = ["ProcessShare", "gather_outputs", "join_cluster", "share", "wait_for_outputs"]
