@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Callable, Iterable, NoReturn
+from typing import Any, Callable, Iterable, Mapping, NoReturn
 
 import numpy as np
 
@@ -35,6 +35,24 @@ def is_integer(value: Any, minimum: int | None = None, *, numpy: bool = False) -
     kinds = (int, np.integer) if numpy else int
     ok = isinstance(value, kinds) and not isinstance(value, (bool, np.bool_))
     return ok and (minimum is None or value >= minimum)
+
+
+PARAMETER_PAIRS = "a mapping of parameter names to finite numbers, or (name, number) pairs"
+"""What :func:`parameter_pairs` accepts, for the error message."""
+
+
+def parameter_pairs(params: Any) -> tuple[tuple[str, float], ...] | None:
+    """Named parameters (e.g. a reference's ``trajectory_params``) in the one form configs store:
+    ``((name, value), ...)`` with string names and float values, a mapping sorted by name and pairs
+    kept in their order, so that equal settings compare and hash equal. ``None`` when ``params``
+    is neither form or a value is not a finite number."""
+    try:
+        if isinstance(params, Mapping):
+            params = tuple(sorted(params.items()))
+        pairs = tuple((str(k), float(v)) for k, v in params)
+    except (TypeError, ValueError):
+        return None
+    return pairs if all(math.isfinite(v) for _, v in pairs) else None
 
 
 def fail(owner: str, field: str, value: Any, allowed: str) -> NoReturn:

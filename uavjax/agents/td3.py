@@ -36,6 +36,7 @@ from flax import struct
 from uavjax.config import Hyperparams, TrainConfig
 from uavjax.envs.tasks import task_of
 from uavjax.networks import Critic, LSTMActor, MLPActor, window_inputs
+from uavjax.replay import Batch
 
 
 @struct.dataclass
@@ -48,19 +49,10 @@ class AgentState:
     critic_opt: Any
 
 
-class Transitions(NamedTuple):
-    """A minibatch of windows: ``obs_window``/``next_obs_window`` ``[B, k, 15]``, ``action [B, 6]``,
-    ``reward [B]``, ``done [B]``; ``horizon [B]`` (optional): steps ``m`` of an n-step sample, whose
-    ``reward`` is the discounted sum over them and whose target bootstraps with ``γ^m``;
-    ``terminal [B]`` (optional, zeros): 1.0 where the episode terminated (no value after it)."""
-
-    obs_window: jax.Array
-    action: jax.Array
-    reward: jax.Array
-    next_obs_window: jax.Array
-    done: jax.Array
-    horizon: Any = None
-    terminal: Any = None
+Transitions = Batch
+"""A minibatch of windows as :func:`uavjax.replay.sample` draws it (:class:`uavjax.replay.Batch`):
+``obs_window``/``next_obs_window`` ``[B, k, obs]``, ``action [B, act]``, ``reward [B]``, ``done [B]``,
+optional ``horizon`` (n-step samples) and ``terminal``."""
 
 
 class Demonstrations(NamedTuple):

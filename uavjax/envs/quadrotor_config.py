@@ -8,6 +8,7 @@ from typing import Any, Mapping
 from uavjax.envs import quadrotor_dynamics as qd
 from uavjax.envs import quadrotor_references as qref
 from uavjax.errors import ConfigError
+from uavjax.validation import PARAMETER_PAIRS, parameter_pairs
 
 INITIAL_STATES: tuple[str, ...] = ("reference", "rest", "random")
 REFERENCE_DISTRIBUTIONS: tuple[str, ...] = ("none", "train")
@@ -127,16 +128,8 @@ class QuadrotorConfig:
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
-        params = self.trajectory_params
-        try:
-            if isinstance(params, Mapping):
-                params = tuple(sorted(params.items()))
-            params = tuple((str(k), float(v)) for k, v in params)
-        except (TypeError, ValueError):
-            params = None
-        _check(params is not None and all(math.isfinite(v) for _, v in params), "trajectory_params",
-               self.trajectory_params, "a mapping of parameter names to finite numbers, or "
-               "(name, number) pairs")
+        params = parameter_pairs(self.trajectory_params)
+        _check(params is not None, "trajectory_params", self.trajectory_params, PARAMETER_PAIRS)
         set_("trajectory_params", params)
         _check(isinstance(self.trajectory, str) and self.trajectory in qref.QUADROTOR_REFERENCES,
                "trajectory", self.trajectory, f"one of {sorted(qref.QUADROTOR_REFERENCES)}")

@@ -6,7 +6,6 @@ The configuration is a frozen dataclass that is static for ``jit``: changing it 
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any, Mapping
 
 import jax
@@ -18,7 +17,8 @@ from uavjax.envs import reference_distribution as ref_dist
 from uavjax.envs.dynamics import ACTION_SIZE, INTEGRATORS, UAVState
 from uavjax.envs.references import REFERENCES, get_reference
 from uavjax.errors import ConfigError
-from uavjax.validation import check_known_fields, checker, is_finite_number, is_integer
+from uavjax.validation import (PARAMETER_PAIRS, check_known_fields, checker, is_finite_number, is_integer,
+                               parameter_pairs)
 
 OBSERVATION_SIZE = 15
 """``[p, v, Θ, ω, p_ref]``: 3 numbers each (SPEC §2)."""
@@ -108,16 +108,8 @@ class EnvConfig:
     action_gain_range: float = 0.0
 
     def __post_init__(self):
-        params = self.trajectory_params
-        try:
-            if isinstance(params, Mapping):
-                params = tuple(sorted(params.items()))
-            params = tuple((str(k), float(v)) for k, v in params)
-        except (TypeError, ValueError):
-            params = None
-        _check(params is not None and all(math.isfinite(v) for _, v in params), "trajectory_params",
-               self.trajectory_params, "a mapping of parameter names to finite numbers, or "
-               "(name, number) pairs")
+        params = parameter_pairs(self.trajectory_params)
+        _check(params is not None, "trajectory_params", self.trajectory_params, PARAMETER_PAIRS)
         object.__setattr__(self, "trajectory_params", params)
         for name in ("dt", "reward_scale", "action_noise_std", "initial_position_range",
                      "initial_velocity_range"):
