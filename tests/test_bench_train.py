@@ -1,4 +1,5 @@
-"""Smoke test of the training benchmark's core measurement (experiments.bench.chunks) at a tiny size."""
+"""Smoke tests of the benchmarks at tiny sizes: the training benchmark's core measurement
+(experiments.bench.chunks), its FLOP counts, and the env benchmark's command line."""
 from __future__ import annotations
 
 import math
@@ -50,3 +51,23 @@ def test_update_flops_count_the_batch_and_the_dense_layers():
     hand = 2 * (critic_forward + critic_backward) + target_actor + 2 * critic_forward
     assert hand <= large["critic"] <= 1.5 * hand
     assert large["per_critic_update"] == large["critic"] + large["actor"] / 2
+
+
+def test_env_benchmark_runs_split_over_two_devices():
+    """`python -m experiments.bench env --devices 2` (the default on two cores) as a user runs it: it
+    must set the device count before jax starts, and its sharded column steps the same vehicles."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["XLA_FLAGS"] = "--xla_backend_optimization_level=0"
+    out = subprocess.run([sys.executable, "-m", "experiments.bench", "env", "--batches", "8", "--reps", "1",
+                          "--no-numpy", "--devices", "2"], cwd=Path(__file__).resolve().parents[1], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "JAX, 2 devices" in out.stdout
+    row = next(line for line in out.stdout.splitlines() if line.startswith("| 8 |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] != "-" and cells[2] != "-", row  # both columns measured

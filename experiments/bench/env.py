@@ -68,9 +68,19 @@ def bench_jax(batch: int, reps: int, unroll: int, devices: int = 1) -> dict:
         return state, total
 
     state0 = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
+    batch //= devices  # per-device shard; `policy` and the carry see the shard's size
+    timing, out = time_rollout(run, state0, devices, reps)
+    return {"steps": num_steps, **timing, "total": float(np.sum(np.asarray(out[1])))}
+
+
+def time_rollout(run, state0, devices: int, reps: int) -> tuple[dict, object]:
+    """Compile ``run(state)`` (over ``devices`` devices when > 1: ``state0``'s batch split evenly,
+    one shard per device), run it once to warm up, then ``reps`` timed times. Returns
+    ``({"compile_s", "times", "cpu"}, the last output)``; ``cpu`` is this process's CPU seconds."""
+    import jax
+
     if devices > 1:
-        batch //= devices  # per-device shard; `policy` and the carry see the shard's size
-        state0 = jax.tree.map(lambda x: x.reshape((devices, batch) + x.shape[1:]), state0)
+        state0 = jax.tree.map(lambda x: x.reshape((devices, x.shape[0] // devices) + x.shape[1:]), state0)
         program = jax.pmap(run, devices=jax.devices()[:devices])
     else:
         program = jax.jit(run)
@@ -78,16 +88,14 @@ def bench_jax(batch: int, reps: int, unroll: int, devices: int = 1) -> dict:
     t0 = time.perf_counter()
     compiled = program.lower(state0).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(state0))  # warm-up
+    out = jax.block_until_ready(compiled(state0))  # warm-up
     times, cpu = [], []
     for _ in range(reps):
         t0, c0 = time.perf_counter(), time.process_time()
-        out = compiled(state0)
-        jax.block_until_ready(out)
+        out = jax.block_until_ready(compiled(state0))
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    return {"steps": num_steps, "compile_s": compile_s, "times": times, "cpu": cpu,
-            "total": float(np.sum(np.asarray(out[1])))}
+    return {"compile_s": compile_s, "times": times, "cpu": cpu}, out
 
 
 def bench_numpy(batch: int, reps: int) -> dict:
@@ -150,11 +158,13 @@ def main(argv: list[str] | None = None) -> int:
 
 def run(args: Options) -> int:
     from experiments.cli import default_xla_flags
-    from uavjax.errors import UsageError
 
-    if "jax" in sys.modules and args.devices > 1:
-        raise UsageError("--devices > 1 must be set before jax is imported")
+    # Before anything imports jax (uavjax does): the device count is read when jax starts.
     if args.devices > 1:
+        if "jax" in sys.modules:
+            from uavjax.errors import UsageError
+
+            raise UsageError("--devices > 1 must be set before jax is imported")
         default_xla_flags(f"--xla_force_host_platform_device_count={args.devices}")
 
     import jax

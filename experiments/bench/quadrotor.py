@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from experiments.bench.env import _rate
+from experiments.bench.env import _rate, time_rollout
 
 KP, KV, KA, KW = 4.0, 3.0, 100.0, 20.0   # 1/s², 1/s (position), 1/s², 1/s (attitude)
 A_MAX = 4.0                              # m/s², the law's largest commanded acceleration
@@ -91,27 +91,9 @@ def bench_jax(batch, reps, unroll, substeps, config_name, devices=1):
                             unroll=unroll)
 
     state0 = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
-    if devices > 1:
-        state0 = jax.tree.map(lambda x: x.reshape((devices, batch // devices) + x.shape[1:]), state0)
-        program = jax.pmap(run, devices=jax.devices()[:devices])
-    else:
-        program = jax.jit(run)
-    jax.block_until_ready(state0)
-    t0 = time.perf_counter()
-    compiled = program.lower(state0).compile()
-    compile_s = time.perf_counter() - t0
-    out = compiled(state0)
-    jax.block_until_ready(out)
-    times, cpu = [], []
-    for _ in range(reps):
-        t0, c0 = time.perf_counter(), time.process_time()
-        out = compiled(state0)
-        jax.block_until_ready(out)
-        times.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
+    timing, out = time_rollout(run, state0, devices, reps)
     final_error = float(np.median(np.asarray(out[0][0].metrics["position_error"])))
-    return {"steps": num_steps, "compile_s": compile_s, "times": times, "cpu": cpu,
-            "median_final_error": final_error}
+    return {"steps": num_steps, **timing, "median_final_error": final_error}
 
 
 def bench_numpy(batch, reps, substeps):
