@@ -55,7 +55,8 @@ def test_update_flops_count_the_batch_and_the_dense_layers():
 
 def test_env_benchmark_runs_split_over_two_devices():
     """`python -m experiments.bench env --devices 2` (the default on two cores) as a user runs it: it
-    must set the device count before jax starts, and its sharded column steps the same vehicles."""
+    must set the device count before jax starts, and both the one-device and the sharded column
+    must be measured."""
     import os
     import subprocess
     import sys
