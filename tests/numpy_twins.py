@@ -27,9 +27,19 @@ def np_mlp(params, x):
     return x
 
 
+def np_velocity_feedback(actor_params, window):
+    """The actor's velocity feedback (zero when the actor has none): ``v @ K`` on the three linear
+    accelerations' pre-activations, nothing on the angular ones; ``v`` the newest frame's velocity."""
+    params = actor_params["params"]
+    if "velocity_feedback" not in params:
+        return 0.0
+    lin = window[..., -1, 3:6] @ np.asarray(params["velocity_feedback"]["kernel"], np.float64)
+    return np.concatenate([lin, np.zeros(lin.shape[:-1] + (3,))], -1)
+
+
 def np_actor(actor_params, window):
     x = np_features(window)[..., -1, :]
-    return 5.0 * np.tanh(np_mlp(actor_params["params"]["MLP_0"], x))
+    return 5.0 * np.tanh(np_mlp(actor_params["params"]["MLP_0"], x) + np_velocity_feedback(actor_params, window))
 
 
 def np_critic(critic_params, i, window, action):
@@ -60,7 +70,7 @@ def np_encode(actor_params, window, dt=0.1):
 
 def np_lstm_actor(actor_params, window):
     x = np.concatenate([np_encode(actor_params, window), np_features(window)[..., -1, :]], -1)
-    return 5.0 * np.tanh(np_mlp(actor_params["params"]["head"], x))
+    return 5.0 * np.tanh(np_mlp(actor_params["params"]["head"], x) + np_velocity_feedback(actor_params, window))
 
 
 def np_policy(actor_params, window):

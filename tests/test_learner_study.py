@@ -11,13 +11,15 @@ def test_each_element_row_differs_from_the_recipe_in_that_element_only():
     args = learner.Args()
     recipe = learner.row_config(args, "recipe").to_dict()
     assert learner.row_config(args, "recipe").recipe == "stable"
+    paper = learner.row_config(args, "paper").to_dict()
+    assert all(paper[k] == v for k, v in RECIPES["paper"].items() if v is not None)
     for row, overrides in learner.ELEMENTS.items():
         d = learner.row_config(args, row).to_dict()
         changed = {k for k in d if d[k] != recipe[k]}
         assert changed == set(overrides), row
         for k, v in overrides.items():
             assert d[k] == (recipe["exploration_noise"] if v == "exploration_noise" else v)
-            assert d[k] == RECIPES["paper"][k] or (k == "exploration_noise_min" and v == "exploration_noise")
+            assert d[k] == paper[k] or (k == "exploration_noise_min" and v == "exploration_noise")
 
 
 def test_paper_row_is_the_paper_recipe_and_env_rows_keep_the_lockstep_steps():

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from numpy_twins import as_np, np_actor, np_critic
+from numpy_twins import as_np, np_actor, np_critic, np_policy
 from test_agents import _assert_tree_close, _changed, perturbed, random_batch, small_config
 from uavjax.agents.td3 import make_agent, squash, unsquash
 from uavjax.config import RECIPES, TrainConfig
@@ -146,6 +146,61 @@ def test_zero_actor_init_scale_starts_at_exactly_zero_action(algorithm):
     assert np.all(np.asarray(agent.act(state.actor, obs)) == 0.0)
     default = make_agent(small_config(algorithm=algorithm, window=config.window))
     assert np.any(np.asarray(default.act(default.init(jax.random.PRNGKey(3)).actor, obs)) != 0.0)
+
+
+@pytest.mark.parametrize("algorithm", ["td3", "td3_lstm"])
+def test_velocity_feedback_starts_as_a_damper_and_learns(algorithm):
+    """``actor_init_damping = c`` with a zero last layer: the actor starts at exactly
+    ``5·tanh(-c·v/5)`` on the linear accelerations (closed form, the newest frame's velocity) and 0
+    on the angular ones, so from rest it is the zero-action policy; the feedback kernel is a
+    parameter the actor's gradient reaches; the numpy twin agrees on a perturbed actor."""
+    c = 0.7
+    config = small_config(algorithm=algorithm, actor_init_scale=0.0, actor_init_damping=c,
+                          window=2 if "lstm" in algorithm else 1)
+    agent = make_agent(config)
+    actor = agent.init(jax.random.PRNGKey(3)).actor
+    obs = np.asarray(jax.random.normal(jax.random.PRNGKey(4), (7, config.window, 15)) * 3.0)
+    got = np.asarray(agent.act(actor, obs))
+    np.testing.assert_allclose(got[:, :3], 5.0 * np.tanh(-c * obs[:, -1, 3:6] / 5.0), rtol=1e-6, atol=1e-6)
+    assert np.all(got[:, 3:] == 0.0)
+    at_rest = obs.copy()
+    at_rest[..., 3:6] = 0.0
+    assert np.all(np.asarray(agent.act(actor, at_rest)) == 0.0)
+
+    grad = jax.grad(lambda p: jnp.sum(agent.act(p, obs)[:, :3]))(actor)
+    assert np.abs(np.asarray(grad["params"]["velocity_feedback"]["kernel"])).min() > 0
+    moved = jax.tree.map(lambda x: x * 1.3 + 0.05, actor)
+    np.testing.assert_allclose(np.asarray(agent.act(moved, obs)), np_policy(as_np(moved), obs),
+                               rtol=1e-4, atol=1e-5)
+
+
+def test_actor_init_damping_defaults_and_off_setting():
+    """The stable recipe's damper for the from-scratch algorithms on the paper's task, none for the
+    BC agents (they start from a clone), the paper recipe or the quadrotor; 0 leaves the parameters
+    exactly those of the actor without it; bad values name the field."""
+    from uavjax.config import STABLE_ACTOR_INIT_DAMPING
+    from uavjax.envs.quadrotor_config import QuadrotorConfig
+
+    for algorithm in ("ddpg", "td3", "td3_lstm"):
+        assert TrainConfig(algorithm=algorithm).actor_init_damping == STABLE_ACTOR_INIT_DAMPING > 0
+        assert TrainConfig(algorithm=algorithm, recipe="paper").actor_init_damping == 0.0
+    for algorithm in ("td3_bc", "td3_lstm_bc"):
+        assert TrainConfig(algorithm=algorithm).actor_init_damping == 0.0
+    assert TrainConfig(algorithm="td3", env=QuadrotorConfig()).actor_init_damping == 0.0
+    for algorithm in ("td3", "td3_lstm"):
+        off = make_agent(small_config(algorithm=algorithm, actor_init_damping=0.0)).init(jax.random.PRNGKey(0))
+        on = make_agent(small_config(algorithm=algorithm, actor_init_damping=0.3)).init(jax.random.PRNGKey(0))
+        assert "velocity_feedback" not in off.actor["params"]
+        assert set(on.actor["params"]) - set(off.actor["params"]) == {"velocity_feedback"}
+    for bad in (-0.1, float("nan"), "x"):
+        with pytest.raises(ConfigError, match="actor_init_damping"):
+            TrainConfig(algorithm="td3", actor_init_damping=bad)
+    with pytest.raises(ConfigError, match="actor_init_damping.*quadrotor"):
+        TrainConfig(algorithm="td3", env=QuadrotorConfig(), actor_init_damping=0.3)
+    # A config saved before the field existed describes an actor without the term.
+    d = TrainConfig(algorithm="td3").to_dict()
+    del d["actor_init_damping"]
+    assert TrainConfig.from_dict(d).actor_init_damping == 0.0
 
 
 def test_actor_learning_rate_ramp():

@@ -55,6 +55,9 @@ RECIPE_PER_TASK: dict[tuple[str, str], dict[str, Any]] = {
                                   target_noise_clip=0.1, exploring_start_velocity=0.0),
     ("paper", "quadrotor"): dict(exploration_noise=0.1, target_noise=0.04, target_noise_clip=0.1),
 }
+STABLE_ACTOR_INIT_DAMPING = 0.3
+"""``actor_init_damping`` of the ``stable`` recipe for the from-scratch algorithms on the paper's task
+(the BC agents start from a clone, other tasks' actions are not accelerations: 0 for them)."""
 TASK_GAMMA: dict[str, float] = {"paper": 0.95, "quadrotor": 0.99}
 """``gamma`` when it is not given, per task."""
 
@@ -155,6 +158,11 @@ class TrainConfig:
         (Pohlen et al. 2018; resolves the small Q differences near the optimum); 0: plain Q.
       actor_init_scale: scale of the actor's last-layer initial weights (0: the actor starts at
         exactly zero action, the vehicle's free fall compensated by nothing, but no random bias).
+      actor_init_damping: ``c > 0``: the actor has a learnable linear velocity feedback into its
+        linear accelerations, started at ``a_lin ≈ -c·v`` (:class:`uavjax.networks.VelocityFeedback`;
+        1/s): a light damper the position gain is then learned on top of. 0: no such term (the
+        parameters are exactly those without it). ``None``: :data:`STABLE_ACTOR_INIT_DAMPING` for
+        DDPG, TD3 and TD3-LSTM under ``stable`` on the paper's task, else 0.
       actor_lr_ramp_steps: after the freeze the actor's learning rate rises linearly from 0 to
         ``actor_lr`` over this many lockstep steps (0: at once).
       actor_lr_final_fraction: after the ramp the actor's rate falls linearly to this fraction of
@@ -194,6 +202,7 @@ class TrainConfig:
     target_update: str | None = None
     critic_value_scale: float | None = None
     actor_init_scale: float | None = None
+    actor_init_damping: float | None = None
     actor_lr_ramp_steps: int | None = None
     actor_lr_final_fraction: float | None = None
     exploring_start_velocity: float | None = None
@@ -234,6 +243,9 @@ class TrainConfig:
                                min(self.exploration_noise_min, self.exploration_noise))
         if self.gamma is None:
             object.__setattr__(self, "gamma", TASK_GAMMA[task.name])
+        if self.actor_init_damping is None:
+            object.__setattr__(self, "actor_init_damping", STABLE_ACTOR_INIT_DAMPING if (
+                self.recipe == "stable" and not self.uses_bc and task.name == "paper") else 0.0)
         if self.episodes is None:
             object.__setattr__(self, "episodes", DEFAULT_EPISODES_PER_TASK.get(task.name, DEFAULT_EPISODES)
                                [self.algorithm])
@@ -263,10 +275,13 @@ class TrainConfig:
             fail(owner, "target_update", self.target_update, f"one of {TARGET_UPDATES}")
         if not (is_finite_number(self.actor_lr_final_fraction) and 0 <= self.actor_lr_final_fraction <= 1):
             fail(owner, "actor_lr_final_fraction", self.actor_lr_final_fraction, "a number in [0, 1]")
-        for name in ("critic_value_scale", "actor_init_scale", "exploring_start_velocity"):
+        for name in ("critic_value_scale", "actor_init_scale", "actor_init_damping", "exploring_start_velocity"):
             value = getattr(self, name)
             if not (is_finite_number(value) and value >= 0):
                 fail(owner, name, value, "a finite number >= 0")
+        if task.name != "paper" and self.actor_init_damping != 0:
+            fail(owner, "actor_init_damping", self.actor_init_damping,
+                 f"0 on the {task.name} task (its actions are not the paper's accelerations)")
         if task.name != "paper" and self.exploring_start_velocity != 0:
             fail(owner, "exploring_start_velocity", self.exploring_start_velocity,
                  f"0 on the {task.name} task (its training starts are env.initial_state, e.g. 'random')")
@@ -383,12 +398,12 @@ class TrainConfig:
 
     def under_recipe(self, recipe: str, **keep: Any) -> "TrainConfig":
         """This config's task, algorithm and sizes under ``recipe``: every field the recipe governs
-        (its :data:`RECIPES` entry, and the two it implies, ``window`` and ``bc_regularisation``)
-        takes the new recipe's value, except those given in ``keep``."""
+        (its :data:`RECIPES` entry, and those it implies, ``window``, ``bc_regularisation`` and
+        ``actor_init_damping``) takes the new recipe's value, except those given in ``keep``."""
         if recipe not in RECIPES:
             raise ConfigError(f"TrainConfig.recipe = {recipe!r} is invalid: allowed one of {tuple(RECIPES)}")
         d = self.to_dict()
-        for name in (*RECIPES[recipe], "window", "bc_regularisation"):
+        for name in (*RECIPES[recipe], "window", "bc_regularisation", "actor_init_damping"):
             d[name] = keep.pop(name, None)
         d.update(keep, recipe=recipe)
         return TrainConfig.from_dict(d)
@@ -415,6 +430,8 @@ class TrainConfig:
             raise ConfigError(f"TrainConfig.env = {env!r} is invalid: allowed a dict of "
                               f"{task.config_type.__name__} fields")
         check_known_fields("TrainConfig", cls, d)
+        # A config saved before the field existed was trained without the term.
+        d.setdefault("actor_init_damping", 0.0)
         for name in ("actor_hidden", "critic_hidden"):
             if isinstance(d.get(name), list):
                 d[name] = tuple(d[name])

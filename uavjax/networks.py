@@ -72,6 +72,35 @@ class MLP(nn.Module):
         return nn.Dense(self.out, kernel_init=init)(x)
 
 
+class VelocityFeedback(nn.Module):
+    """A learnable linear feedback of the vehicle's velocity into the linear-acceleration actions'
+    pre-activations, ``(..., 3) -> (..., action_size)``, started as a light damper: its kernel is
+    ``-(damping / bound)·I``, so the actor's ``bound·tanh(·)`` begins at ``a_lin ≈ -damping·v``.
+
+    Why: a zero-initialised actor learns the position gain before any damping, and a double
+    integrator under a small undamped gain swings out past a spiral it starts inside (the early
+    excursion of docs/learning.md). With the damper in place first, a vehicle at rest stays at rest
+    (the zero-action policy's figure) and every gain the actor then learns is a damped one."""
+
+    damping: float
+    action_size: int
+    action_bound: float
+
+    @nn.compact
+    def __call__(self, velocity: jax.Array) -> jax.Array:
+        def init(key, shape, dtype=jnp.float32):
+            return -(self.damping / self.action_bound) * jnp.eye(shape[0], dtype=dtype)
+
+        kernel = self.param("kernel", init, (3, 3))
+        out = velocity @ kernel
+        return jnp.concatenate([out, jnp.zeros(out.shape[:-1] + (self.action_size - 3,), out.dtype)], -1)
+
+
+def _velocity(features: jax.Array) -> jax.Array:
+    """The velocity in :func:`frame_features` (unit scale, so the damper's gain is in 1/s)."""
+    return features[..., 3:6] * _SCALE[3:6]
+
+
 class MLPActor(nn.Module):
     """``π(window) = bound·tanh(MLP(features of the newest frame))``; ignores older frames.
 
@@ -84,13 +113,19 @@ class MLPActor(nn.Module):
     action_size: int = ACTION_SIZE
     action_bound: float = ACTION_BOUND
     input_scale: tuple[float, ...] | None = None
+    init_damping: float = 0.0
+    """> 0: a :class:`VelocityFeedback` (paper task only) with this starting damping, 1/s."""
 
     def features(self, window: jax.Array) -> jax.Array:
         return input_features(window, self.dt, self.input_scale)[..., -1, :]
 
     @nn.compact
     def __call__(self, window: jax.Array) -> jax.Array:
-        pre = MLP(self.hidden, self.action_size, self.last_layer_scale)(self.features(window))
+        x = self.features(window)
+        pre = MLP(self.hidden, self.action_size, self.last_layer_scale)(x)
+        if self.init_damping:
+            pre = pre + VelocityFeedback(self.init_damping, self.action_size, self.action_bound,
+                                         name="velocity_feedback")(_velocity(x))
         return self.action_bound * jnp.tanh(pre)
 
 
@@ -190,10 +225,14 @@ class LSTMActor(nn.Module):
     action_size: int = ACTION_SIZE
     action_bound: float = ACTION_BOUND
     input_scale: tuple[float, ...] | None = None
+    init_damping: float = 0.0
+    """> 0: a :class:`VelocityFeedback` (paper task only) with this starting damping, 1/s."""
 
     def setup(self):
         self.rnn = LSTMEncoder(self.lstm_size)
         self.head = MLP(self.hidden, self.action_size, self.last_layer_scale)
+        if self.init_damping:
+            self.velocity_feedback = VelocityFeedback(self.init_damping, self.action_size, self.action_bound)
 
     def encode(self, window: jax.Array) -> jax.Array:
         x = input_features(window, self.dt, self.input_scale)
@@ -206,8 +245,11 @@ class LSTMActor(nn.Module):
         h = self.encode(window)
         # The newest frame goes to the head directly as well: the LSTM then only has to carry what
         # the newest frame does not say (the target's motion), which it learns much faster.
-        x = jnp.concatenate([h, input_features(window, self.dt, self.input_scale)[..., -1, :]], axis=-1)
-        return self.action_bound * jnp.tanh(self.head(x))
+        newest = input_features(window, self.dt, self.input_scale)[..., -1, :]
+        pre = self.head(jnp.concatenate([h, newest], axis=-1))
+        if self.init_damping:
+            pre = pre + self.velocity_feedback(_velocity(newest))
+        return self.action_bound * jnp.tanh(pre)
 
 
 class Critic(nn.Module):

@@ -46,6 +46,8 @@ def network_config(config: TrainConfig) -> dict:
          "window": config.window, "actor_hidden": list(config.actor_hidden)}
     if config.uses_lstm:
         d["lstm_size"] = config.lstm_size
+    if config.actor_init_damping:
+        d["velocity_feedback"] = True
     return d
 
 

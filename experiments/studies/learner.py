@@ -35,6 +35,7 @@ from uavjax.io import atomic_write, write_json
 NAME = "learner"
 
 ELEMENTS: dict[str, dict] = {
+    "no_velocity_damper": {"actor_init_damping": 0.0},
     "targets_with_actor": {"target_update": "with_actor"},
     "no_value_transform": {"critic_value_scale": 0.0},
     "constant_noise": {"exploration_noise_min": "exploration_noise"},

@@ -287,7 +287,7 @@ def make_agent(config: TrainConfig) -> Agent:
     scale = config.actor_init_scale
     task = task_of(config.env)
     io = dict(action_size=task.action_size, action_bound=task.action_bound,
-              input_scale=task.input_scale(config.env))
+              input_scale=task.input_scale(config.env), init_damping=config.actor_init_damping)
     if config.uses_lstm:
         actor = LSTMActor(lstm_size=config.lstm_size, hidden=config.actor_hidden, dt=config.env.dt,
                           last_layer_scale=scale, **io)
