@@ -56,8 +56,10 @@ RECIPE_PER_TASK: dict[tuple[str, str], dict[str, Any]] = {
     ("paper", "quadrotor"): dict(exploration_noise=0.1, target_noise=0.04, target_noise_clip=0.1),
 }
 STABLE_ACTOR_INIT_DAMPING = 0.3
-"""``actor_init_damping`` of the ``stable`` recipe for the from-scratch algorithms on the paper's task
-(the BC agents start from a clone, other tasks' actions are not accelerations: 0 for them)."""
+"""``actor_init_damping`` of the ``stable`` recipe for DDPG and TD3 on the paper's task. 0 for the
+others: the BC agents start from a clone, TD3-LSTM's early excursion is not the undamped gain (the
+damper left it and cost precision there, docs/learning.md), other tasks' actions are not
+accelerations."""
 TASK_GAMMA: dict[str, float] = {"paper": 0.95, "quadrotor": 0.99}
 """``gamma`` when it is not given, per task."""
 
@@ -162,7 +164,7 @@ class TrainConfig:
         linear accelerations, started at ``a_lin ≈ -c·v`` (:class:`uavjax.networks.VelocityFeedback`;
         1/s): a light damper the position gain is then learned on top of. 0: no such term (the
         parameters are exactly those without it). ``None``: :data:`STABLE_ACTOR_INIT_DAMPING` for
-        DDPG, TD3 and TD3-LSTM under ``stable`` on the paper's task, else 0.
+        DDPG and TD3 under ``stable`` on the paper's task, else 0.
       actor_lr_ramp_steps: after the freeze the actor's learning rate rises linearly from 0 to
         ``actor_lr`` over this many lockstep steps (0: at once).
       actor_lr_final_fraction: after the ramp the actor's rate falls linearly to this fraction of
@@ -245,7 +247,8 @@ class TrainConfig:
             object.__setattr__(self, "gamma", TASK_GAMMA[task.name])
         if self.actor_init_damping is None:
             object.__setattr__(self, "actor_init_damping", STABLE_ACTOR_INIT_DAMPING if (
-                self.recipe == "stable" and not self.uses_bc and task.name == "paper") else 0.0)
+                self.recipe == "stable" and not self.uses_bc and not self.uses_lstm
+                and task.name == "paper") else 0.0)
         if self.episodes is None:
             object.__setattr__(self, "episodes", DEFAULT_EPISODES_PER_TASK.get(task.name, DEFAULT_EPISODES)
                                [self.algorithm])
