@@ -422,8 +422,9 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
-        """The config of :meth:`to_dict`'s output; a field it lacks takes its default, an unknown
-        field or a bad value is a :class:`ConfigError` naming it."""
+        """The config of :meth:`to_dict`'s output; a field it lacks takes its default (but
+        ``actor_init_damping`` 0: a dict without it was written before the field, for an actor
+        without the term), an unknown field or a bad value is a :class:`ConfigError` naming it."""
         if not isinstance(d, dict):
             raise ConfigError(f"a TrainConfig dict is expected, got {type(d).__name__}")
         d = dict(d)
