@@ -84,10 +84,27 @@ def np_critic_on(critic_params, i, inputs, action):
     return np_mlp(one["params"]["MLP_0"], np.concatenate([inputs, action / 5.0], -1))[..., 0]
 
 
+def np_target_history(window, dt=0.1):
+    """Twin of ``window_inputs(..., history="target")``, one frame at a time: the newest frame's
+    features, then per older frame ``[p_now - p_ref, p_ref / 3, (p_ref - p_ref_before) / dt]``."""
+    window = np.asarray(window, np.float64)
+    k = window.shape[-2]
+    parts = [np_features(window, dt)[..., -1, :]]
+    p_now = window[..., -1, 0:3]
+    for tau in range(k - 1):
+        target = window[..., tau, 12:15]
+        before = window[..., tau - 1, 12:15] if tau > 0 else target
+        parts += [p_now - target, target / 3.0, (target - before) / dt]
+    return np.concatenate(parts, -1)
+
+
 def np_critic_inputs(agent, actor_params, window):
-    """The critic's input: the actor's LSTM state (``actor_features``) or all frames' features."""
+    """The critic's input: the actor's LSTM state (``actor_features``), all frames' features
+    (history ``full``) or the newest frame's and the older frames' target (history ``target``)."""
     if agent.critic_input == "actor_features":
         return np_encode(actor_params, window)
+    if agent.critic_history == "target":
+        return np_target_history(window)
     x = np_features(window)
     return x.reshape(x.shape[:-2] + (-1,))
 

@@ -175,16 +175,16 @@ def test_velocity_feedback_starts_as_a_damper_and_learns(algorithm):
 
 
 def test_actor_init_damping_defaults_and_off_setting():
-    """The stable recipe's damper for DDPG and TD3 on the paper's task, none for TD3-LSTM, the BC
+    """The stable recipe's damper for DDPG, TD3 and TD3-LSTM on the paper's task, none for the BC
     agents (they start from a clone), the paper recipe or the quadrotor; 0 leaves the parameters
     exactly those of the actor without it; bad values name the field."""
     from uavjax.config import STABLE_ACTOR_INIT_DAMPING
     from uavjax.envs.quadrotor_config import QuadrotorConfig
 
-    for algorithm in ("ddpg", "td3"):
+    for algorithm in ("ddpg", "td3", "td3_lstm"):
         assert TrainConfig(algorithm=algorithm).actor_init_damping == STABLE_ACTOR_INIT_DAMPING > 0
         assert TrainConfig(algorithm=algorithm, recipe="paper").actor_init_damping == 0.0
-    for algorithm in ("td3_lstm", "td3_bc", "td3_lstm_bc"):
+    for algorithm in ("td3_bc", "td3_lstm_bc"):
         assert TrainConfig(algorithm=algorithm).actor_init_damping == 0.0
     assert TrainConfig(algorithm="td3", env=QuadrotorConfig()).actor_init_damping == 0.0
     for algorithm in ("td3", "td3_lstm"):

@@ -20,6 +20,7 @@ from uavjax.validation import check_known_fields, fail, is_finite_number, is_int
 
 ALGORITHMS: tuple[str, ...] = ("ddpg", "td3", "td3_lstm", "td3_bc", "td3_lstm_bc")
 CRITIC_INPUTS: tuple[str, ...] = ("own", "actor_features")
+CRITIC_HISTORIES: tuple[str, ...] = ("full", "target")
 BC_REGULARISATIONS: tuple[str, ...] = ("none", "paper", "td3bc", "qfilter")
 TARGET_UPDATES: tuple[str, ...] = ("with_actor", "every_update")
 
@@ -56,10 +57,14 @@ RECIPE_PER_TASK: dict[tuple[str, str], dict[str, Any]] = {
     ("paper", "quadrotor"): dict(exploration_noise=0.1, target_noise=0.04, target_noise_clip=0.1),
 }
 STABLE_ACTOR_INIT_DAMPING = 0.3
-"""``actor_init_damping`` of the ``stable`` recipe for DDPG and TD3 on the paper's task. 0 for the
-others: the BC agents start from a clone, TD3-LSTM's early excursion is not the undamped gain (the
-damper left it and cost precision there, docs/learning.md), other tasks' actions are not
-accelerations."""
+"""``actor_init_damping`` of the ``stable`` recipe for DDPG, TD3 and TD3-LSTM on the paper's task
+(TD3-LSTM with ``critic_history`` ``target``: with the full history the damper did not remove its
+excursion, docs/learning.md). 0 for the others: the BC agents start from a clone, other tasks'
+actions are not accelerations."""
+STABLE_CRITIC_HISTORY = {"td3_lstm": "target"}
+"""``critic_history`` of the ``stable`` recipe on the paper's task where it is not ``full``: a
+critic that reads the older frames' vehicle state (and so the previous action, ``(v_t - v_{t-1})/dt``)
+gave TD3-LSTM its early excursion (docs/learning.md); the BC agents keep ``full``."""
 TASK_GAMMA: dict[str, float] = {"paper": 0.95, "quadrotor": 0.99}
 """``gamma`` when it is not given, per task."""
 
@@ -72,11 +77,12 @@ DEFAULT_RECIPES: dict[str, str] = {
 # 4800 episodes (150 rounds of 32 envs), TD3-LSTM at 0.043-0.044 after 5600 on the host the recipe
 # was tuned on; on a second host (another CPU, other float rounding) 4800 left TD3 at 0.0427-0.0466
 # and 5600 TD3-LSTM at 0.049-0.073, still converging. 6400 (TD3: 0.0418-0.0431) and 9600 (TD3-LSTM,
-# actor lr 1e-4 like the others: 0.0414-0.0423) fit their time goals there. The BC agents' Q-filtered
+# actor lr 1e-4 like the others: 0.0414-0.0423) fit their time goals there. With the damper and the
+# critic's target history TD3-LSTM learns faster: 0.0404-0.0418 after 6400 (0.0411-0.0432 after 4800). The BC agents' Q-filtered
 # online phase leaves a weak expert in about as many episodes as the same network needs from scratch
 # (TD3-LSTM-BC from the weak PD: 0.0415-0.0423 at 3200, 0.0405-0.0413 at 5600).
 DEFAULT_EPISODES: dict[str, int] = {
-    "ddpg": 4800, "td3": 6400, "td3_lstm": 9600, "td3_bc": 4800, "td3_lstm_bc": 5600,
+    "ddpg": 4800, "td3": 6400, "td3_lstm": 6400, "td3_bc": 4800, "td3_lstm_bc": 5600,
 }
 # On the quadrotor an episode is 1000 steps (10 s at 100 Hz), five times the paper's: 32 envs x 96
 # rounds is ~10^5 lockstep steps (and updates) per seed.
@@ -165,6 +171,12 @@ class TrainConfig:
         1/s): a light damper the position gain is then learned on top of. 0: no such term (the
         parameters are exactly those without it). ``None``: :data:`STABLE_ACTOR_INIT_DAMPING` for
         DDPG and TD3 under ``stable`` on the paper's task, else 0.
+      critic_history: what the critic (``critic_input`` ``own``) reads of a window's older frames:
+        ``full``, every frame's features; ``target``, the newest frame's features and of each older
+        frame only the target's (its position relative to the vehicle now, its position and its
+        frame-to-frame motion; :func:`uavjax.networks.window_inputs`), so that the critic does not
+        see the previous action. Equal for ``window`` 1. ``None``: ``target`` for TD3-LSTM under
+        ``stable`` on the paper's task (:data:`STABLE_CRITIC_HISTORY`), else ``full``.
       actor_lr_ramp_steps: after the freeze the actor's learning rate rises linearly from 0 to
         ``actor_lr`` over this many lockstep steps (0: at once).
       actor_lr_final_fraction: after the ramp the actor's rate falls linearly to this fraction of
@@ -205,6 +217,7 @@ class TrainConfig:
     critic_value_scale: float | None = None
     actor_init_scale: float | None = None
     actor_init_damping: float | None = None
+    critic_history: str | None = None
     actor_lr_ramp_steps: int | None = None
     actor_lr_final_fraction: float | None = None
     exploring_start_velocity: float | None = None
@@ -247,8 +260,10 @@ class TrainConfig:
             object.__setattr__(self, "gamma", TASK_GAMMA[task.name])
         if self.actor_init_damping is None:
             object.__setattr__(self, "actor_init_damping", STABLE_ACTOR_INIT_DAMPING if (
-                self.recipe == "stable" and not self.uses_bc and not self.uses_lstm
-                and task.name == "paper") else 0.0)
+                self.recipe == "stable" and not self.uses_bc and task.name == "paper") else 0.0)
+        if self.critic_history is None:
+            object.__setattr__(self, "critic_history", STABLE_CRITIC_HISTORY.get(self.algorithm, "full")
+                               if self.recipe == "stable" and task.name == "paper" else "full")
         if self.episodes is None:
             object.__setattr__(self, "episodes", DEFAULT_EPISODES_PER_TASK.get(task.name, DEFAULT_EPISODES)
                                [self.algorithm])
@@ -290,6 +305,14 @@ class TrainConfig:
                  f"0 on the {task.name} task (its training starts are env.initial_state, e.g. 'random')")
         if self.critic_input not in CRITIC_INPUTS:
             fail(owner, "critic_input", self.critic_input, f"one of {CRITIC_INPUTS}")
+        if self.critic_history not in CRITIC_HISTORIES:
+            fail(owner, "critic_history", self.critic_history, f"one of {CRITIC_HISTORIES}")
+        if self.critic_history != "full" and task.name != "paper":
+            fail(owner, "critic_history", self.critic_history,
+                 f"'full' on the {task.name} task (its frames have no target part)")
+        if self.critic_history != "full" and self.uses_lstm and self.critic_input != "own":
+            fail(owner, "critic_history", self.critic_history,
+                 "'full' with critic_input 'actor_features' (that critic reads no frames)")
         if self.bc_regularisation not in BC_REGULARISATIONS:
             fail(owner, "bc_regularisation", self.bc_regularisation, f"one of {BC_REGULARISATIONS}")
         if self.bc_regularisation != "none" and not self.uses_bc:
@@ -402,11 +425,12 @@ class TrainConfig:
     def under_recipe(self, recipe: str, **keep: Any) -> "TrainConfig":
         """This config's task, algorithm and sizes under ``recipe``: every field the recipe governs
         (its :data:`RECIPES` entry, and those it implies, ``window``, ``bc_regularisation`` and
-        ``actor_init_damping``) takes the new recipe's value, except those given in ``keep``."""
+        ``actor_init_damping``, ``critic_history``) takes the new recipe's value, except those given
+        in ``keep``."""
         if recipe not in RECIPES:
             raise ConfigError(f"TrainConfig.recipe = {recipe!r} is invalid: allowed one of {tuple(RECIPES)}")
         d = self.to_dict()
-        for name in (*RECIPES[recipe], "window", "bc_regularisation", "actor_init_damping"):
+        for name in (*RECIPES[recipe], "window", "bc_regularisation", "actor_init_damping", "critic_history"):
             d[name] = keep.pop(name, None)
         d.update(keep, recipe=recipe)
         return TrainConfig.from_dict(d)
@@ -423,8 +447,8 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
         """The config of :meth:`to_dict`'s output; a field it lacks takes its default (but
-        ``actor_init_damping`` 0: a dict without it was written before the field, for an actor
-        without the term), an unknown field or a bad value is a :class:`ConfigError` naming it."""
+        ``actor_init_damping`` 0 and ``critic_history`` ``full``: a dict without them was written
+        before the field, for networks without it), an unknown field or a bad value is a :class:`ConfigError` naming it."""
         if not isinstance(d, dict):
             raise ConfigError(f"a TrainConfig dict is expected, got {type(d).__name__}")
         d = dict(d)
@@ -436,6 +460,7 @@ class TrainConfig:
         check_known_fields("TrainConfig", cls, d)
         # A config saved before the field existed was trained without the term.
         d.setdefault("actor_init_damping", 0.0)
+        d.setdefault("critic_history", "full")
         for name in ("actor_hidden", "critic_hidden"):
             if isinstance(d.get(name), list):
                 d[name] = tuple(d[name])

@@ -264,9 +264,30 @@ class Critic(nn.Module):
         return MLP(self.hidden, 1)(x)[..., 0]
 
 
-def window_inputs(window: jax.Array, dt: float, input_scale: tuple[float, ...] | None = None) -> jax.Array:
-    """The critic's own encoding of a window: all frames' features (:func:`input_features`, and with an
-    ``input_scale`` also the numbers after the actor's part: the critic's privileged extras), flattened."""
+def window_inputs(window: jax.Array, dt: float, input_scale: tuple[float, ...] | None = None,
+                  history: str = "full") -> jax.Array:
+    """The critic's own encoding of a window, flattened. ``history`` ``full``: all frames' features
+    (:func:`input_features`, and with an ``input_scale`` also the numbers after the actor's part: the
+    critic's privileged extras). ``target`` (the paper's frames only): the newest frame's
+    :func:`frame_features`, then for each older frame ``τ`` (oldest first) only the target's part,
+    ``[(p_t - p_ref,τ), p_ref,τ, Δp_ref,τ/dt]`` scaled as there (``p_t`` the vehicle's position
+    now): ``18 + 9(k - 1)`` numbers, the same 18 for ``k = 1``.
+
+    Why ``target``: the older frames' vehicle state tells the previous action (``(v_t - v_{t-1})/dt``
+    exactly, in these dynamics), which the behaviour policy's next action is correlated with; a
+    critic that reads it gave TD3-LSTM an early excursion the critic without it does not have
+    (docs/learning.md). The state is Markov in the newest frame, so nothing needed is dropped."""
+    if history == "target":
+        if input_scale is not None:
+            raise ValueError("window_inputs: history 'target' needs the paper's frames (input_scale None)")
+        x = frame_features(window, dt)
+        older = x[..., :-1, 12:18]
+        relative = (window[..., -1:, 0:3] - window[..., :-1, 12:15]) / _SCALE[0:3]
+        older = jnp.concatenate([relative, older], axis=-1)
+        older = older.reshape(older.shape[:-2] + (math.prod(older.shape[-2:]),))
+        return jnp.concatenate([x[..., -1, :], older], axis=-1)
+    if history != "full":
+        raise ValueError(f"window_inputs: history must be 'full' or 'target', got {history!r}")
     x = input_features(window, dt, input_scale)
     if input_scale is not None and window.shape[-1] > len(input_scale):
         x = jnp.concatenate([x, window[..., len(input_scale):]], axis=-1)

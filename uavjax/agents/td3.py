@@ -112,6 +112,7 @@ class Agent:
     window: int
     target_update: str = "with_actor"   # "with_actor" | "every_update"
     value_scale: float = 0.0            # c of the value transform; 0: the critics fit Q itself
+    critic_history: str = "full"        # "full" | "target" (uavjax.networks.window_inputs)
     observation_size: int = 15          # the task's (uavjax.envs.tasks.Task): the paper's by default
     action_size: int = 6
     action_bound: float = 5.0
@@ -151,7 +152,7 @@ class Agent:
         if self.critic_input == "actor_features":
             h = self.actor.apply(actor_params, obs_window, method="encode")
             return jax.lax.stop_gradient(h)
-        return window_inputs(obs_window, self.actor.dt, self.actor.input_scale)
+        return window_inputs(obs_window, self.actor.dt, self.actor.input_scale, self.critic_history)
 
     def q_values(self, critic_params, inputs, action) -> jax.Array:
         """``[num_critics, B]`` values of all critics."""
@@ -203,7 +204,8 @@ class Agent:
         if self.critic_input == "actor_features":
             inputs = self.actor.apply(actor_params, batch.obs_window, method="encode")
         else:
-            inputs = window_inputs(batch.obs_window, self.actor.dt, self.actor.input_scale)
+            inputs = window_inputs(batch.obs_window, self.actor.dt, self.actor.input_scale,
+                                   self.critic_history)
         q = jax.vmap(self.critic.apply, in_axes=(0, None, None))(critic_params, inputs, action)[0]
         if self.bc_regularisation == "none":
             return -jnp.mean(q)
@@ -304,6 +306,7 @@ def make_agent(config: TrainConfig) -> Agent:
         window=config.window,
         target_update=config.target_update,
         value_scale=float(config.critic_value_scale),
+        critic_history=config.critic_history,
         observation_size=task.observation_size(config.env),
         action_size=task.action_size,
         action_bound=task.action_bound,
