@@ -13,7 +13,7 @@ from typing import Any
 from experiments import studies as studies_registry
 from experiments.cli import given
 from uavjax import algorithms
-from uavjax.config import TrainConfig
+from uavjax.config import DEFAULT_EPISODES, TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.errors import UsageError
 from uavjax.experts import CONTROLLER_EXPERTS
@@ -69,7 +69,8 @@ PRESETS: dict[str, Preset] = {
         # 3200, 0.0414-0.0418 at 4800, 0.0410-0.0414 at 5600; 4800 keeps the sweep under 10 minutes.
         # TD3-BC needs its default 4800 (0.0409-0.0414 at 2400, 0.0403-0.0409 at 4000, 0.0399-0.0405
         # at 4800).
-        episodes={"ddpg": 4800, "td3": 6400, "td3_lstm": 9600, "td3_bc": 4800, "td3_lstm_bc": 4800},
+        episodes={**{name: DEFAULT_EPISODES[name] for name in ("ddpg", "td3", "td3_lstm")},
+                  "td3_bc": 4800, "td3_lstm_bc": 4800},
         expert="pd",
     ),
     # The paper: 1000 episodes x 4 seeds per algorithm, dt 0.1, 200 steps; 8 envs side by side

@@ -36,7 +36,7 @@ RECIPES: dict[str, dict[str, Any]] = {
         actor_lr_ramp_steps=0, actor_lr_final_fraction=1.0, exploring_start_velocity=0.0,
     ),
     "stable": dict(
-        actor_lr=1e-4, tau=0.05, exploration_noise=1.0, exploration_noise_min=0.1,
+        actor_lr=1e-4, tau=0.1, exploration_noise=1.0, exploration_noise_min=0.1,
         target_noise=0.1, target_noise_clip=0.25, actor_freeze_steps=1000, chunk_rounds=1,
         target_update="every_update", critic_value_scale=0.01, actor_init_scale=0.0,
         actor_lr_ramp_steps=6000, actor_lr_final_fraction=0.1, exploring_start_velocity=2.0,
