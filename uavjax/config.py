@@ -50,10 +50,11 @@ RECIPES: dict[str, dict[str, Any]] = {
 # Where a task's scales call for other values than the recipe's (keyed (recipe, task name)). The
 # quadrotor's actions are motor commands in ±1 (the paper's accelerations are in ±5) and its policy
 # runs at 100 Hz: noise scales are in its action units, gamma 0.99 looks ~1 s ahead as 0.95 does at
-# the paper's 10 Hz, and its episodes start where its env config says (no exploring starts).
+# the paper's 10 Hz, and its episodes start where its env config says (no exploring starts); its
+# studies were measured at τ 0.05, the stable recipe's value before the paper task's moved to 0.1.
 RECIPE_PER_TASK: dict[tuple[str, str], dict[str, Any]] = {
     ("stable", "quadrotor"): dict(exploration_noise=0.2, exploration_noise_min=0.02, target_noise=0.05,
-                                  target_noise_clip=0.1, exploring_start_velocity=0.0),
+                                  target_noise_clip=0.1, exploring_start_velocity=0.0, tau=0.05),
     ("paper", "quadrotor"): dict(exploration_noise=0.1, target_noise=0.04, target_noise_clip=0.1),
 }
 STABLE_ACTOR_INIT_DAMPING = 0.3
