@@ -79,11 +79,12 @@ DEFAULT_RECIPES: dict[str, str] = {
 # was tuned on; on a second host (another CPU, other float rounding) 4800 left TD3 at 0.0427-0.0466
 # and 5600 TD3-LSTM at 0.049-0.073, still converging. 6400 (TD3: 0.0418-0.0431) and 9600 (TD3-LSTM,
 # actor lr 1e-4 like the others: 0.0414-0.0423) fit their time goals there. With the damper and the
-# critic's target history TD3-LSTM learns faster: 0.0404-0.0418 after 6400 (0.0411-0.0432 after 4800). The BC agents' Q-filtered
+# critic's target history TD3-LSTM learns faster: at tau 0.1, 0.0410-0.0416 after 6400 episodes and
+# 0.0411-0.0421 after 4800 (the default: three quarters of the time). The BC agents' Q-filtered
 # online phase leaves a weak expert in about as many episodes as the same network needs from scratch
 # (TD3-LSTM-BC from the weak PD: 0.0415-0.0423 at 3200, 0.0405-0.0413 at 5600).
 DEFAULT_EPISODES: dict[str, int] = {
-    "ddpg": 4800, "td3": 6400, "td3_lstm": 6400, "td3_bc": 4800, "td3_lstm_bc": 5600,
+    "ddpg": 4800, "td3": 6400, "td3_lstm": 4800, "td3_bc": 4800, "td3_lstm_bc": 5600,
 }
 # On the quadrotor an episode is 1000 steps (10 s at 100 Hz), five times the paper's: 32 envs x 96
 # rounds is ~10^5 lockstep steps (and updates) per seed.
