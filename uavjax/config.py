@@ -82,9 +82,11 @@ DEFAULT_RECIPES: dict[str, str] = {
 # critic's target history TD3-LSTM learns faster: at tau 0.1, 0.0410-0.0416 after 6400 episodes and
 # 0.0411-0.0421 after 4800 (the default: three quarters of the time). The BC agents' Q-filtered
 # online phase leaves a weak expert in about as many episodes as the same network needs from scratch
-# (TD3-LSTM-BC from the weak PD: 0.0415-0.0423 at 3200, 0.0405-0.0413 at 5600).
+# (TD3-LSTM-BC from the weak PD: 0.0415-0.0423 at 3200, 0.0405-0.0413 at 5600). DDPG, the noisiest
+# (its last evaluations move by 0.01 from round to round), ended at 0.046-0.054 after 4800 on one
+# host and 0.048-0.066 on a third (an AVX-512 Xeon); 6400 gave 0.043-0.053 there.
 DEFAULT_EPISODES: dict[str, int] = {
-    "ddpg": 4800, "td3": 6400, "td3_lstm": 4800, "td3_bc": 4800, "td3_lstm_bc": 5600,
+    "ddpg": 6400, "td3": 6400, "td3_lstm": 4800, "td3_bc": 4800, "td3_lstm_bc": 5600,
 }
 # On the quadrotor an episode is 1000 steps (10 s at 100 Hz), five times the paper's: 32 envs x 96
 # rounds is ~10^5 lockstep steps (and updates) per seed.
