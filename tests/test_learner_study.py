@@ -20,6 +20,10 @@ def test_each_element_row_differs_from_the_recipe_in_that_element_only():
         for k, v in overrides.items():
             assert d[k] == (recipe["exploration_noise"] if v == "exploration_noise" else v)
             assert d[k] == paper[k] or (k == "exploration_noise_min" and v == "exploration_noise")
+    for row, overrides in learner.EARLIER_VALUES.items():
+        d = learner.row_config(args, row).to_dict()
+        assert {k for k in d if d[k] != recipe[k]} == set(overrides), row
+        assert all(d[k] == v != recipe[k] != paper[k] for k, v in overrides.items()), row
 
 
 def test_paper_row_is_the_paper_recipe_and_env_rows_keep_the_lockstep_steps():

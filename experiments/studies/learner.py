@@ -4,7 +4,7 @@ in turn, the old (``paper``) recipe, and more envs per seed.
     python -m experiments.studies.learner [--algorithm td3] [--seeds 4] [--rows recipe no_n_step …]
 
 Rows (:data:`ROWS`): (a) ``recipe``, the algorithm's defaults (the ``stable`` recipe); one row per
-element with that element set back to its ``paper`` value; ``paper``, the whole old recipe; (b)
+element with that element set back to its ``paper`` value; τ at its earlier 0.05; ``paper``, the whole old recipe; (b)
 ``envs_<n>``: the recipe with ``n`` envs per seed, each paired with the batch and updates per lockstep
 step that :data:`ENV_ROWS` states (the episodes grow with the envs: the same lockstep steps, so the
 same number of gradient updates, with more data behind each).
@@ -49,6 +49,12 @@ ELEMENTS: dict[str, dict] = {
 """(a) Each element of the ``stable`` recipe set back to its ``paper`` value (TrainConfig overrides;
 ``"exploration_noise"`` as a value: the config's exploration noise)."""
 
+EARLIER_VALUES: dict[str, dict] = {
+    "tau_0.05": {"tau": 0.05},
+}
+"""(a) An element of the ``stable`` recipe at the value it had before its last change (τ was 0.05
+until the velocity damper made 0.1 stable, docs/learning.md)."""
+
 ENV_ROWS: dict[str, dict] = {
     "envs_32": {"num_envs": 32, "batch_size": 256, "updates_per_step": 1},
     "envs_256": {"num_envs": 256, "batch_size": 256, "updates_per_step": 1},
@@ -59,7 +65,7 @@ ENV_ROWS: dict[str, dict] = {
 overrides): one update per lockstep step throughout, so more envs mean more (and less correlated)
 data behind the same updates; the larger batches use it. The buffer holds at most ~0.5 M transitions."""
 
-ROWS: tuple[str, ...] = ("recipe", *ELEMENTS, "paper", *ENV_ROWS)
+ROWS: tuple[str, ...] = ("recipe", *ELEMENTS, *EARLIER_VALUES, "paper", *ENV_ROWS)
 THRESHOLDS = (0.06, 0.05)
 ZERO_ACTION_MAE = 2.2857
 """The zero-action policy (the vehicle left at rest) on the spiral: its overall position MAE."""
@@ -115,6 +121,8 @@ def row_config(args: Args, row: str):
         overrides = {k: (base.exploration_noise if v == "exploration_noise" else v)
                      for k, v in ELEMENTS[row].items()}
         return base.replace(**overrides)
+    if row in EARLIER_VALUES:
+        return base.replace(**EARLIER_VALUES[row])
     if row in ENV_ROWS:
         fields = dict(ENV_ROWS[row])
         fields["num_envs"] = max(1, fields["num_envs"] // args.env_scale)
