@@ -287,3 +287,11 @@ def test_under_recipe_re_resolves_what_the_recipe_governs_and_keeps_the_rest():
     assert (kept.window, kept.tau, kept.bc_regularisation) == (2, 0.01, "td3bc")
     with pytest.raises(ConfigError, match="recipe"):
         stable.under_recipe("fast")
+
+
+def test_every_algorithm_has_a_default_length_and_recipe():
+    from uavjax.config import ALGORITHMS, DEFAULT_EPISODES, DEFAULT_EPISODES_PER_TASK, DEFAULT_RECIPES
+
+    assert tuple(DEFAULT_EPISODES) == ALGORITHMS and tuple(DEFAULT_RECIPES) == ALGORITHMS
+    assert all(tuple(per_task) == ALGORITHMS for per_task in DEFAULT_EPISODES_PER_TASK.values())
+    assert all(TrainConfig(algorithm=a).episodes == DEFAULT_EPISODES[a] for a in ALGORITHMS)
