@@ -148,11 +148,16 @@ class Agent:
         noise = noise_std * jax.random.normal(key, action.shape)
         return jnp.clip(action + noise, -self.action_bound, self.action_bound)
 
-    def critic_inputs(self, actor_params, obs_window):
+    def _critic_features(self, actor_params, obs_window):
+        """The critic's input, differentiable in the actor's parameters where it depends on them: the
+        actor's LSTM state (``actor_features``) or the critic's own encoding of the window."""
         if self.critic_input == "actor_features":
-            h = self.actor.apply(actor_params, obs_window, method="encode")
-            return jax.lax.stop_gradient(h)
+            return self.actor.apply(actor_params, obs_window, method="encode")
         return window_inputs(obs_window, self.actor.dt, self.actor.input_scale, self.critic_history)
+
+    def critic_inputs(self, actor_params, obs_window):
+        """The critic's input as the critic's own loss sees it (no gradient into the actor)."""
+        return jax.lax.stop_gradient(self._critic_features(actor_params, obs_window))
 
     def q_values(self, critic_params, inputs, action) -> jax.Array:
         """``[num_critics, B]`` values of all critics."""
@@ -201,12 +206,8 @@ class Agent:
         ||π(s_j) - a*_j||²`` (the Q-filter of Nair et al. 2018, the indicator held fixed), so the
         actor leaves the expert where the critic says it does better and is pulled back elsewhere."""
         action = self.act(actor_params, batch.obs_window)
-        if self.critic_input == "actor_features":
-            inputs = self.actor.apply(actor_params, batch.obs_window, method="encode")
-        else:
-            inputs = window_inputs(batch.obs_window, self.actor.dt, self.actor.input_scale,
-                                   self.critic_history)
-        q = jax.vmap(self.critic.apply, in_axes=(0, None, None))(critic_params, inputs, action)[0]
+        inputs = self._critic_features(actor_params, batch.obs_window)
+        q = self.q_values(critic_params, inputs, action)[0]
         if self.bc_regularisation == "none":
             return -jnp.mean(q)
         demo_action = self.act(actor_params, demos.obs_window)  # once, for the filter and L_BC
