@@ -22,8 +22,21 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavjax.envs.dynamics import ACTION_BOUND, ACTION_SIZE
+from uavjax.envs.uav_env import OBSERVATION_LAYOUT
 
 FRAME_FEATURES = 18
+FRAME_FEATURE_LAYOUT: dict[str, slice] = {
+    "position_error": slice(0, 3),
+    "velocity": slice(3, 6),
+    "attitude": slice(6, 9),
+    "angular_velocity": slice(9, 12),
+    "target_position": slice(12, 15),
+    "target_velocity": slice(15, 18),
+}
+"""Where each part of :func:`frame_features`' 18 numbers lies (3 each, in this order)."""
+_OBS = OBSERVATION_LAYOUT
+_VEHICLE = slice(_OBS["velocity"].start, _OBS["angular_velocity"].stop)
+_TARGET_PART = slice(FRAME_FEATURE_LAYOUT["target_position"].start, FRAME_FEATURE_LAYOUT["target_velocity"].stop)
 
 # Typical magnitudes on the paper's task (m, m/s, rad, rad/s, m, m/s); dividing by them keeps
 # every input near unit scale, which matters for a tanh actor initialised near zero. (A NumPy
@@ -51,7 +64,7 @@ def frame_features(window: jax.Array, dt: float) -> jax.Array:
     """
     if window.ndim < 2 or window.shape[-1] != 15:
         raise ValueError(f"window must have shape (..., k, 15), got {window.shape}")
-    p, rest, target = window[..., 0:3], window[..., 3:12], window[..., 12:15]
+    p, rest, target = window[..., _OBS["position"]], window[..., _VEHICLE], window[..., _OBS["target_position"]]
     previous = jnp.concatenate([target[..., :1, :], target[..., :-1, :]], axis=-2)
     features = jnp.concatenate([p - target, rest, target, (target - previous) / dt], axis=-1)
     return features / _SCALE
@@ -281,8 +294,9 @@ def window_inputs(window: jax.Array, dt: float, input_scale: tuple[float, ...] |
         if input_scale is not None:
             raise ValueError("window_inputs: history 'target' needs the paper's frames (input_scale None)")
         x = frame_features(window, dt)
-        older = x[..., :-1, 12:18]
-        relative = (window[..., -1:, 0:3] - window[..., :-1, 12:15]) / _SCALE[0:3]
+        older = x[..., :-1, _TARGET_PART]
+        relative = (window[..., -1:, _OBS["position"]] - window[..., :-1, _OBS["target_position"]])
+        relative = relative / _SCALE[FRAME_FEATURE_LAYOUT["position_error"]]
         older = jnp.concatenate([relative, older], axis=-1)
         older = older.reshape(older.shape[:-2] + (math.prod(older.shape[-2:]),))
         return jnp.concatenate([x[..., -1, :], older], axis=-1)
