@@ -295,3 +295,22 @@ def test_every_algorithm_has_a_default_length_and_recipe():
     assert tuple(DEFAULT_EPISODES) == ALGORITHMS and tuple(DEFAULT_RECIPES) == ALGORITHMS
     assert all(tuple(per_task) == ALGORITHMS for per_task in DEFAULT_EPISODES_PER_TASK.values())
     assert all(TrainConfig(algorithm=a).episodes == DEFAULT_EPISODES[a] for a in ALGORITHMS)
+
+
+def test_policy_delay_defaults():
+    # 3 only for TD3-LSTM-BC under the stable recipe on the paper's task (uavjax.defaults); TD3's 2
+    # elsewhere, DDPG's effective 1; an explicit value and a saved config's value are kept.
+    from uavjax.envs import QuadrotorConfig
+
+    assert TrainConfig(algorithm="td3_lstm_bc").policy_delay == 3
+    for config in (TrainConfig(algorithm="td3_lstm_bc", recipe="paper"), TrainConfig(algorithm="td3_bc"),
+                   TrainConfig(algorithm="td3_lstm"), TrainConfig(algorithm="td3_lstm_bc", env=QuadrotorConfig())):
+        assert config.policy_delay == 2
+    assert TrainConfig(algorithm="ddpg").effective_policy_delay == 1
+    assert TrainConfig(algorithm="td3_lstm_bc").under_recipe("paper").policy_delay == 2
+    assert TrainConfig(algorithm="td3_lstm_bc", recipe="paper").under_recipe("stable").policy_delay == 3
+    assert TrainConfig(algorithm="td3_lstm_bc", policy_delay=2).policy_delay == 2
+    d = TrainConfig(algorithm="td3_lstm_bc", policy_delay=4).to_dict()
+    assert TrainConfig.from_dict(d).policy_delay == 4
+    with pytest.raises(ConfigError, match="policy_delay"):
+        TrainConfig(algorithm="td3_lstm_bc", policy_delay=0)

@@ -15,7 +15,7 @@ from flax import struct
 
 from uavjax.defaults import (DEFAULT_EPISODES, DEFAULT_EPISODES_PER_TASK, DEFAULT_RECIPES,  # noqa: F401
                              RECIPE_PER_TASK, RECIPES, STABLE_ACTOR_INIT_DAMPING, STABLE_CRITIC_HISTORY,
-                             TASK_GAMMA)
+                             STABLE_POLICY_DELAY, TASK_GAMMA)
 from uavjax.envs.tasks import TASKS, task_named, task_of
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.errors import ConfigError
@@ -72,7 +72,8 @@ class TrainConfig:
       batch_size: transitions per gradient update.
       buffer_steps: replay capacity in lockstep steps (× ``num_envs`` transitions).
       warmup_steps: lockstep steps collected before the first update.
-      policy_delay: critic updates per actor (and target) update (``ddpg`` forces 1).
+      policy_delay: critic updates per actor (and target) update (``ddpg`` forces 1; ``None``: 3 for
+        TD3-LSTM-BC under ``stable`` on the paper's task (:data:`STABLE_POLICY_DELAY`), else 2).
       actor_freeze_steps: lockstep steps after the warm-up during which only the critics learn (so
         that the actor's first gradients come from a critic that has seen data, not from its init).
       random_warmup: act uniformly at random in ``[-5, 5]^6`` during the warm-up (standard TD3)
@@ -137,7 +138,7 @@ class TrainConfig:
     batch_size: int = 256
     buffer_steps: int = 2000
     warmup_steps: int = 200
-    policy_delay: int = 2
+    policy_delay: int | None = None
     actor_freeze_steps: int | None = None
     random_warmup: bool = False
     actor_hidden: tuple[int, ...] = (64, 64)
@@ -201,6 +202,9 @@ class TrainConfig:
         if self.critic_history is None:
             object.__setattr__(self, "critic_history", STABLE_CRITIC_HISTORY.get(self.algorithm, "full")
                                if self.recipe == "stable" and task.name == "paper" else "full")
+        if self.policy_delay is None:
+            object.__setattr__(self, "policy_delay", STABLE_POLICY_DELAY.get(self.algorithm, 2)
+                               if self.recipe == "stable" and task.name == "paper" else 2)
         if self.episodes is None:
             object.__setattr__(self, "episodes", DEFAULT_EPISODES_PER_TASK.get(task.name, DEFAULT_EPISODES)
                                [self.algorithm])
@@ -361,13 +365,14 @@ class TrainConfig:
 
     def under_recipe(self, recipe: str, **keep: Any) -> "TrainConfig":
         """This config's task, algorithm and sizes under ``recipe``: every field the recipe governs
-        (its :data:`RECIPES` entry, and those it implies, ``window``, ``bc_regularisation`` and
-        ``actor_init_damping``, ``critic_history``) takes the new recipe's value, except those given
-        in ``keep``."""
+        (its :data:`RECIPES` entry, and those it implies, ``window``, ``bc_regularisation``,
+        ``actor_init_damping``, ``critic_history`` and ``policy_delay``) takes the new recipe's value,
+        except those given in ``keep``."""
         if recipe not in RECIPES:
             raise ConfigError(f"TrainConfig.recipe = {recipe!r} is invalid: allowed one of {tuple(RECIPES)}")
         d = self.to_dict()
-        for name in (*RECIPES[recipe], "window", "bc_regularisation", "actor_init_damping", "critic_history"):
+        for name in (*RECIPES[recipe], "window", "bc_regularisation", "actor_init_damping", "critic_history",
+                     "policy_delay"):
             d[name] = keep.pop(name, None)
         d.update(keep, recipe=recipe)
         return TrainConfig.from_dict(d)

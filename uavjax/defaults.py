@@ -48,6 +48,12 @@ STABLE_CRITIC_HISTORY = {"td3_lstm": "target"}
 """``critic_history`` of the ``stable`` recipe on the paper's task where it is not ``full``: a
 critic that reads the older frames' vehicle state (and so the previous action, ``(v_t - v_{t-1})/dt``)
 gave TD3-LSTM its early excursion (docs/learning.md); the BC agents keep ``full``."""
+STABLE_POLICY_DELAY = {"td3_lstm_bc": 3}
+"""``policy_delay`` of the ``stable`` recipe on the paper's task where it is not 2 (TD3's). TD3-LSTM-BC
+from the PD, 4 seeds, 9600 episodes (docs/learning.md): with 3 critic updates per actor update
+0.0394-0.0398 against 0.0393-0.0398 with 2, at 0.86x the time side by side (the Q-filtered actor
+update, which runs the actor and the critic on a demonstration batch too, is the dearer one); 11200
+episodes with 3 (the default length) took less time than 9600 with 2 and end at 0.0394-0.0396."""
 TASK_GAMMA: dict[str, float] = {"paper": 0.95, "quadrotor": 0.99}
 """``gamma`` when it is not given, per task."""
 
@@ -64,11 +70,13 @@ DEFAULT_RECIPES: dict[str, str] = {
 # critic's target history TD3-LSTM learns faster: at tau 0.1, 0.0410-0.0416 after 6400 episodes and
 # 0.0411-0.0421 after 4800 (the default: three quarters of the time). The BC agents' Q-filtered
 # online phase leaves a weak expert in about as many episodes as the same network needs from scratch
-# (TD3-LSTM-BC from the weak PD: 0.0415-0.0423 at 3200, 0.0405-0.0413 at 5600). DDPG, the noisiest
+# (TD3-LSTM-BC from the weak PD: 0.0415-0.0423 at 3200, 0.0405-0.0413 at 5600); from the PD (0.0398,
+# 3% from the limit) it passes the expert on every seed only with a longer online phase: 11200
+# episodes at policy delay 3 (0.0394-0.0396; 5600 at delay 2: 0.0399-0.0400). DDPG, the noisiest
 # (its last evaluations move by 0.01 from round to round), ended at 0.046-0.054 after 4800 on one
 # host and 0.048-0.066 on a third (an AVX-512 Xeon); 6400 gave 0.043-0.053 there.
 DEFAULT_EPISODES: dict[str, int] = {
-    "ddpg": 6400, "td3": 6400, "td3_lstm": 4800, "td3_bc": 4800, "td3_lstm_bc": 5600,
+    "ddpg": 6400, "td3": 6400, "td3_lstm": 4800, "td3_bc": 4800, "td3_lstm_bc": 11200,
 }
 # On the quadrotor an episode is 1000 steps (10 s at 100 Hz), five times the paper's: 32 envs x 96
 # rounds is ~10^5 lockstep steps (and updates) per seed.
