@@ -9,7 +9,7 @@ policy deterministically on the spiral (SPEC §4), under the paper's action nois
 episodes) and at dt 0.05, beside the expert itself, each seed's own BC start and the limit, with the
 share of the expert-to-limit gap each row closes.
 
-    python -m experiments.studies.ablation [--algorithm td3_lstm_bc] [--seeds 4] [--episodes 5600]
+    python -m experiments.studies.ablation [--algorithm td3_lstm_bc] [--seeds 4] [--episodes 11200]
     python -m experiments.studies.ablation --algorithm td3_bc --experts pd --methods bc_only bc_td3 bc_qfilter
     python -m experiments.studies.ablation --experts pd_linear runs/td3/td3/seed_3
 
