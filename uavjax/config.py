@@ -24,6 +24,9 @@ from uavjax.validation import check_known_fields, fail, is_finite_number, is_int
 ALGORITHMS: tuple[str, ...] = ("ddpg", "td3", "td3_lstm", "td3_bc", "td3_lstm_bc")
 CRITIC_INPUTS: tuple[str, ...] = ("own", "actor_features")
 CRITIC_HISTORIES: tuple[str, ...] = ("full", "target")
+RECIPE_IMPLIED: tuple[str, ...] = ("window", "bc_regularisation", "actor_init_damping", "critic_history",
+                                   "policy_delay")
+"""The fields outside :data:`RECIPES` whose ``None`` resolves by the recipe (and the algorithm and task)."""
 BC_REGULARISATIONS: tuple[str, ...] = ("none", "paper", "td3bc", "qfilter")
 TARGET_UPDATES: tuple[str, ...] = ("with_actor", "every_update")
 
@@ -196,15 +199,17 @@ class TrainConfig:
                                min(self.exploration_noise_min, self.exploration_noise))
         if self.gamma is None:
             object.__setattr__(self, "gamma", TASK_GAMMA[task.name])
+        # The per-algorithm adjustments of uavjax.defaults were measured on the paper's task only.
+        stable_on_paper = self.recipe == "stable" and task.name == "paper"
         if self.actor_init_damping is None:
-            object.__setattr__(self, "actor_init_damping", STABLE_ACTOR_INIT_DAMPING if (
-                self.recipe == "stable" and not self.uses_bc and task.name == "paper") else 0.0)
+            object.__setattr__(self, "actor_init_damping",
+                               STABLE_ACTOR_INIT_DAMPING if stable_on_paper and not self.uses_bc else 0.0)
         if self.critic_history is None:
-            object.__setattr__(self, "critic_history", STABLE_CRITIC_HISTORY.get(self.algorithm, "full")
-                               if self.recipe == "stable" and task.name == "paper" else "full")
+            object.__setattr__(self, "critic_history",
+                               STABLE_CRITIC_HISTORY.get(self.algorithm, "full") if stable_on_paper else "full")
         if self.policy_delay is None:
-            object.__setattr__(self, "policy_delay", STABLE_POLICY_DELAY.get(self.algorithm, 2)
-                               if self.recipe == "stable" and task.name == "paper" else 2)
+            object.__setattr__(self, "policy_delay",
+                               STABLE_POLICY_DELAY.get(self.algorithm, 2) if stable_on_paper else 2)
         if self.episodes is None:
             object.__setattr__(self, "episodes", DEFAULT_EPISODES_PER_TASK.get(task.name, DEFAULT_EPISODES)
                                [self.algorithm])
@@ -365,14 +370,12 @@ class TrainConfig:
 
     def under_recipe(self, recipe: str, **keep: Any) -> "TrainConfig":
         """This config's task, algorithm and sizes under ``recipe``: every field the recipe governs
-        (its :data:`RECIPES` entry, and those it implies, ``window``, ``bc_regularisation``,
-        ``actor_init_damping``, ``critic_history`` and ``policy_delay``) takes the new recipe's value,
-        except those given in ``keep``."""
+        (its :data:`RECIPES` entry and those it implies, :data:`RECIPE_IMPLIED`) takes the new
+        recipe's value, except those given in ``keep``."""
         if recipe not in RECIPES:
             raise ConfigError(f"TrainConfig.recipe = {recipe!r} is invalid: allowed one of {tuple(RECIPES)}")
         d = self.to_dict()
-        for name in (*RECIPES[recipe], "window", "bc_regularisation", "actor_init_damping", "critic_history",
-                     "policy_delay"):
+        for name in (*RECIPES[recipe], *RECIPE_IMPLIED):
             d[name] = keep.pop(name, None)
         d.update(keep, recipe=recipe)
         return TrainConfig.from_dict(d)

@@ -25,7 +25,7 @@ RECIPES: dict[str, dict[str, Any]] = {
     ),
 }
 # Every algorithm learns under the ``stable`` recipe. The BC agents' online phase there is Q-filtered
-# (docs/learning.md, "Leaving the expert behind"): TD3-LSTM-BC, 4 seeds, 5600 episodes, from the
+# (docs/learning.md, "Leaving the expert behind"): TD3-LSTM-BC, 4 seeds, 5600 episodes at delay 2, from the
 # cloned PD (0.0406) to 0.0398-0.0403 and never above 0.044 on the way, from the cloned weak PD
 # (0.0701-0.0710) to 0.0405-0.0413; the paper recipe with TD3+BC stayed at its expert (0.0400-0.0406
 # from the PD, 0.065 from the weak PD).
