@@ -1,56 +1,19 @@
-"""Classical tracking controllers as jittable policies (BC experts and report rows).
+"""Classical tracking controllers as jittable ``(init, apply)`` policies on one observation (15,).
 
-Both controllers are in the functional policy form of :mod:`uavjax.evaluation`:
-``init(first_obs) -> carry`` and ``apply(carry, obs) -> (action, carry)`` on one observation (15,).
+Per axis the model is a double integrator under explicit (σ = 1) or semi-implicit (σ = 0) Euler; it
+follows a discrete reference ``r_t`` exactly with velocity ``w_t`` and acceleration ``f_t`` (explicit
+``w_t = (r_{t+1} - r_t)/dt``, semi-implicit ``w_t = (r_t - r_{t-1})/dt``). :func:`pd_controller` is
+PD + feedforward on that trajectory, one step ahead (the action at t can no longer move ``p_t + dt·v_t``)::
 
-The design (per axis; the three position axes and the three attitude axes are independent)
------------------------------------------------------------------------------------------------
-The paper's model is a double integrator per axis, discretised by explicit Euler (``p' = p + v·dt``,
-``v' = v + a·dt``) or, as an option, semi-implicit Euler (``v' = v + a·dt``, ``p' = p + v'·dt``). A
-discrete reference ``r_t = p_ref(t·dt)`` is followed *exactly* by the model when the velocity and the
-acceleration equal the reference's Euler-consistent ones,
+    x = r_{t+σ} - (p_t + σ·dt·v_t)
+    s = sign(x) · min(kp/kd · |x|, G(|x|)),   G(d) = -λ·A·dt + sqrt((λ·A·dt)² + 2·A·d)
+    a = clip(f_t + kd · (s - (v_t - w_t)), ±5)
 
-* explicit:      ``w_t = (r_{t+1} - r_t)/dt ≈ v_ref((t+½)·dt)``,  ``f_t ≈ a_ref((t+1)·dt)``;
-* semi-implicit: ``w_t = (r_t - r_{t-1})/dt ≈ v_ref((t-½)·dt)``,  ``f_t ≈ a_ref(t·dt)``;
-
-(``f_t = (w_{t+1} - w_t)/dt``). The controller is PD + feedforward on the error of that discrete
-trajectory, with a one-step-ahead prediction:
-
-    x   = r_{t+σ} - (p_t + σ·dt·v_t)      position error still to close, m (σ = 1 explicit, 0 semi)
-    s   = sign(x) · min(kp/kd · |x|, G(|x|))   commanded closing speed, m/s
-    a   = clip(f_t + kd · (s - (v_t - w_t)), ±5)
-
-For the explicit integrator ``p_t + dt·v_t`` *is* ``p_{t+1}``, which the action at t can no longer
-move; the new velocity ``v_{t+1}`` then has to close ``x`` (it first moves ``p_{t+2}``). In the linear
-regime (``kp/kd·|x| ≤ G``) this is exactly ``a = f + kp·x + kd·(w - v)``: PD with feedforward. Its
-closed-loop poles (both integrators) are the roots of ``z² - (2 - kp·dt² - kd·dt)·z + (1 - kd·dt)``;
-:func:`pd_gains` places a double pole ``ρ``: ``kd = (1 - ρ²)/dt``, ``kp = (1 - ρ)²/dt²``. ``ρ = 0`` is
-deadbeat (``kp = 1/dt²``, ``kd = 1/dt``): after two unsaturated steps the error is zero.
-
-Deadbeat gains overshoot badly when the ±5 clip bites (from rest the spiral starts 3 m away), so the
-closing speed is limited by ``G(d) = -λ·A·dt + sqrt((λ·A·dt)² + 2·A·d)``, the speed from which a
-deceleration ``A`` (``brake``, m/s²) stops within ``d``: the inverse of the discrete braking distance
-``d(s) = s²/(2A) + λ·s·dt`` (``λ = brake_lead``, in steps; ½ is explicit Euler's own braking distance).
-``brake=None`` switches the limiter off (pure linear PD).
-
-The attitude part drives Θ and ω to zero with the same law (target 0, no feedforward; the predicted
-angle error is wrapped to ``[-π, π)``).
-
-Modes
------
-* ``"oracle"``: knows the reference family, its parameters and ``dt``; keeps the step index ``t`` in the
-  carry and evaluates ``r_{t+σ} = p_ref((t+σ)·dt)``, ``w_t = v_ref((t+σ-½)·dt)`` and
-  ``f_t = a_ref((t+σ)·dt)`` from the analytic reference (midpoint velocity: the Euler-consistent one).
-* ``"observation"``: sees only the 15 observation numbers. The carry holds the previous two observed
-  targets; the target is extrapolated by the polynomial through the last ``order + 1`` of them,
-  ``r̂_{t+k} = r_t + k·∇ + k(k+1)/2·∇²`` (``∇ = r_t - r_{t-1}``, ``∇² = r_t - 2r_{t-1} + r_{t-2}``), which
-  removes the half-step lag of a plain difference: ``w = (r̂_{t+σ} - r̂_{t+σ-1})/dt``, ``f = ∇²/dt²``.
-  At the first step there is no velocity estimate (``∇ = ∇² = 0``: the target is taken as still), at
-  the second only a first difference (``∇² = 0``).
-
-Measured on the paper's spiral from rest (position MAE overall; see docs/learning.md, the report and
-``tests/test_control.py``): default gains, dt 0.1: oracle 0.0387 (the L1 optimal-control limit is
-0.0387), observation 0.0398; the linear preset :func:`linear_pd_gains` (no limiter): 0.0399 / 0.0417.
+Linear-regime poles: the roots of ``z² - (2 - kp·dt² - kd·dt)·z + (1 - kd·dt)``. ``G`` is the speed from
+which braking at ``A`` stops within ``d``, so deadbeat gains do not overshoot once the ±5 clip bites.
+Attitude: the same law driving Θ, ω to 0 (no feedforward, angle wrapped). Mode ``"oracle"`` evaluates
+the analytic reference at ``(t+σ)·dt`` (velocity at the midpoint); ``"observation"`` extrapolates the
+observed target, ``r̂_{t+k} = r_t + k·∇ + k(k+1)/2·∇²`` with backward differences (0 until seen).
 """
 from __future__ import annotations
 
@@ -70,21 +33,13 @@ from uavjax.envs.uav_env import EnvConfig, UAVTrackingEnv
 MODES = ("observation", "oracle")
 
 LINEAR_POLE_RATE = 4.8
-"""1/s: the continuous-time rate ``-ln(ρ)/dt`` of the best *linear* PD on the spiral from rest
-(measured: best ρ = 0.62 at dt 0.1, 0.78 at dt 0.05, i.e. 4.8 and 5.0 per second)."""
+"""1/s: the rate ``-ln(ρ)/dt`` of the best *linear* PD on the spiral from rest (ρ = 0.62 at dt 0.1)."""
 
 
 @dataclasses.dataclass(frozen=True)
 class PDGains:
-    """Gains of :func:`pd_controller` (see the module docstring for the law).
-
-    Attributes:
-      kp: position gain, 1/s² (m/s² of command per m of error).
-      kd: velocity gain, 1/s (m/s² per m/s); must be > 0.
-      brake: deceleration A of the closing-speed limiter, m/s²; ``None``: no limiter (linear PD).
-      brake_lead: λ of the braking distance ``s²/(2A) + λ·s·dt``, in steps.
-      kp_att, kd_att, brake_att: the same for the attitude (1/s², 1/s, rad/s²).
-    """
+    """Gains of :func:`pd_controller`: ``kp`` 1/s², ``kd`` 1/s (> 0), ``brake`` A in m/s² (``None``:
+    linear PD), ``brake_lead`` λ in steps; ``kp_att``, ``kd_att``, ``brake_att`` the same for attitude."""
 
     kp: float
     kd: float
@@ -163,21 +118,11 @@ def pd_controller(
     reference_params: Mapping[str, Any] | None = None,
     order: int = 2,
 ) -> tuple[Callable[[jax.Array], PDCarry], Callable[[PDCarry, jax.Array], tuple[jax.Array, PDCarry]]]:
-    """PD + feedforward tracker for ``env_config``'s task, as ``(init, apply)``.
+    """PD + feedforward tracker for ``env_config``'s task (``dt``, ``integrator``; the oracle also
+    reads the trajectory), as ``init(first_obs) -> PDCarry``, ``apply(carry, obs) -> (action (6,), carry)``.
 
-    Args:
-      env_config: the task (an :class:`EnvConfig` or an env with ``.config``): ``dt`` and
-        ``integrator`` set the law; the oracle also reads ``trajectory`` and ``trajectory_params``.
-      mode: ``"observation"`` (only the 15 observation numbers; finite differences of the target) or
-        ``"oracle"`` (the analytic reference: position, velocity and acceleration at future times).
-      gains: :class:`PDGains`; default :func:`pd_gains` ``(dt)`` (deadbeat + braking limiter).
-      reference_params: oracle only: the reference parameters of the episode, on top of the
-        config's (values may be traced arrays, e.g. ``state.info["reference_params"]``).
-      order: observation only: the extrapolation order of the target (0, 1 or 2).
-
-    Returns:
-      ``init(first_obs) -> PDCarry`` and ``apply(carry, obs) -> (action (6,), carry)``; pure and
-      jittable; actions are float32 within ±5 (m/s² for the first three, rad/s² for the last three).
+    ``gains`` default to :func:`pd_gains` ``(dt)``; ``reference_params`` (oracle only, may be traced)
+    override the config's; ``order`` (observation only) is the target extrapolation order (0, 1, 2).
     """
     config = _config_of(env_config)
     if mode not in MODES:
@@ -233,21 +178,16 @@ def pd_controller(
 
 WEAK_PD_GAINS = dict(kp=6.0, kd=4.0, kp_att=4.0, kd_att=4.0)
 """Gains of :func:`weak_pd_controller` (1/s², 1/s): deliberately soft, so that a cloned copy of it
-leaves room above it for the online phase (issue 12: 0.0699 on the spiral at dt 0.1, against the
-optimal-control limit 0.0387)."""
+leaves room above it for the online phase."""
 
 
 def weak_pd_controller(
     env_config: EnvConfig | UAVTrackingEnv,
 ) -> tuple[Callable[[jax.Array], jax.Array], Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array]]]:
-    """A plain, sub-optimal PD with velocity feedforward only, as ``(init, apply)`` (``pd_weak``):
+    """A plain, lagging PD with velocity feedforward only, as ``(init, apply)`` (``pd_weak``)::
 
-        a_lin = clip(6 (r_t - p) + 4 (ŵ_t - v), ±5),   ŵ_t = (r_t - r_{t-1}) / dt  (0 at the first step)
+        a_lin = clip(6 (r_t - p) + 4 (ŵ_t - v), ±5),   ŵ_t = (r_t - r_{t-1}) / dt  (ŵ_0 = 0)
         a_ang = clip(-4 Θ - 4 ω, ±5)
-
-    with ``r_t`` the observed target. No prediction, no acceleration feedforward, no braking limiter:
-    it lags the reference. The carry is the previous observed target (the first one at the start, so
-    that ŵ_0 = 0).
     """
     dt = jnp.float32(_config_of(env_config).dt)
     g = WEAK_PD_GAINS
@@ -276,17 +216,9 @@ def evaluate_policy(
     num_episodes: int = 1,
     **overrides: Any,
 ) -> dict:
-    """SPEC §4 metrics of ``(init, apply)`` on ``env_config`` (with ``overrides`` of its fields).
-
-    The episodes run on a fresh ``UAVTrackingEnv(config)`` (an env passed in contributes only its
-    ``config``; wrappers are not used).
-
-    Runs ``num_episodes`` episodes, keyed ``PRNGKey(seed) … PRNGKey(seed + num_episodes - 1)`` (the
-    one key convention of :func:`uavjax.evaluation.episode_keys`; they differ only where the config
-    is random: noise, random starts), in one compiled program and returns the metrics of
-    :func:`uavjax.evaluation.episode_metrics` averaged over the episodes, as Python floats, in the
-    layout of :func:`uavjax.metrics.tracking_metrics` plus ``"return"``.
-    """
+    """docs/task.md §4 metrics of ``(init, apply)`` on a fresh env of ``env_config`` (+ ``overrides``),
+    averaged over episodes keyed ``seed … seed + num_episodes - 1`` (:func:`evaluation.episode_keys`),
+    as Python floats (:func:`uavjax.metrics.tracking_metrics` plus ``"return"``)."""
     config = _config_of(env_config)
     if overrides:
         config = config.replace(**overrides)

@@ -1,49 +1,15 @@
-"""On-device, time-major replay buffer with episode-aware observation windows.
+"""On-device, time-major replay buffer with episode-aware observation windows (docs/task.md §2).
 
-Data come from ``num_envs`` environments stepped in lockstep. Row ``i`` of the ring holds the
-``num_envs`` transitions of one lockstep step, so a ``lax.scan`` rollout's ``[T, num_envs, ...]``
-output is written as it is (:func:`add_many`) and each transition is stored exactly once; the
-observation windows of the LSTM actor (SPEC §2) are rebuilt at sampling time from the stored
-per-transition episode step index ``step`` instead of being stored as k copies.
+Ring row ``r`` holds the ``num_envs`` transitions of one lockstep step, so a scan's ``[T, num_envs, ...]``
+output is stored as is and each transition once. Windows are rebuilt at sampling time from the stored
+episode step index ``s`` of ``obs``: element ``j`` (0 = oldest) of ``obs_window`` is ``obs[r - m_j, e]``,
 
-Window rule (SPEC §2: at reset the window holds k copies of the first observation; windows never
-mix two episodes). For the transition in ring row ``r`` of env ``e`` whose ``obs`` has episode step
-index ``s``, element ``j`` (0 = oldest, k-1 = newest) of ``obs_window`` is ``obs[r - m_j, e]``
-(row index mod ``capacity_steps``) with the look-back
+    m_j = min(k - 1 - j, s, u),
 
-    m_j = min(k - 1 - j, s, u)
-
-where ``u`` is the row's position counted from the oldest row still stored (``u = 0`` for the
-oldest, ``u = size - 1`` for the newest). ``next_obs_window`` is ``obs_window[1:]`` followed by the
-transition's ``next_obs``, which is exactly the window ending at the next observation, padded the
-same way (at a time-limit end it ends at the episode's final observation, never at the next
-episode's first one).
-
-Ring overwrite rule (the third term ``u``): once the ring has wrapped, the first rows of an episode
-may have been overwritten while its later rows are still stored. Rows ``r - u … r`` of env ``e`` are
-all stored and, when ``s > u``, all belong to the transition's episode (its start is older still),
-so the look-back is *clamped* at the oldest stored row: the window is padded with copies of that
-row's observation instead of the (lost) first one. It therefore never reads a row of another
-episode, an overwritten row or an unwritten (zero) row. Only transitions in the oldest ``k - 1``
-rows whose episode started before the oldest stored row are affected, i.e. at most a
-``(k - 1) / size`` share of the samples. The same clamp makes a buffer whose first stored row is
-mid-episode safe. Clamping (rather than rejecting) keeps sampling exactly uniform and never needs a
-retry loop inside the compiled program.
-
-Requirement on the caller: every lockstep step of every env is added, in order (an env column is a
-contiguous time series) and ``step`` counts 0, 1, 2, … within each episode, restarting at 0 at the
-first observation of the next episode. The window rule relies on it. With :class:`VectorEnv`,
-``step`` is the pre-step state's ``info["step"]`` and ``next_obs`` is ``info["final_obs"]`` of the
-stepped state.
-
-Why not flashbax (0.1.3, installed): its trajectory buffer stores batch-major experience
-``[add_batch_size, max_length_time_axis, ...]`` (a scan's time-major output must be swapped first),
-and ``sample(state, key, batch_size, sequence_length, period)`` draws fixed-length subsequences
-uniformly over start times with no notion of episodes, so windows cross episode boundaries and
-would have to be masked and re-padded from stored done flags; its flat buffer builds (s, s') from
-consecutive stored steps, which at an auto-reset pairs the final step with the next episode's first
-observation unless the final observation is stored separately. Here the layout matches the
-lockstep rollout directly and the windows are built from the step index.
+``u`` the row's position from the oldest stored row. A window is thus padded with the episode's first
+observation, or with the oldest stored row once the ring has overwritten the episode start (uniform
+sampling, no retry loop), and never mixes episodes. ``next_obs_window`` is ``obs_window[1:]`` plus
+``next_obs``. Callers add every lockstep step in order, ``step`` restarting at 0 each episode.
 """
 from __future__ import annotations
 
@@ -59,22 +25,11 @@ _OPTIONAL = ("terminal",)  # zeros when a batch leaves it out (a task whose epis
 
 @struct.dataclass
 class ReplayState:
-    """Ring buffer state (a pytree; shapes are static, indices are int32 scalars).
+    """Ring buffer state (a pytree): ``[capacity_steps, num_envs, ...]`` arrays and int32 scalars.
 
-    Attributes:
-        obs: ``[capacity_steps, num_envs, obs_size]`` float32, the observation the action was
-            chosen on.
-        action: ``[capacity_steps, num_envs, action_size]`` float32.
-        reward: ``[capacity_steps, num_envs]`` float32.
-        next_obs: ``[capacity_steps, num_envs, obs_size]`` float32, the observation after the step
-            (at a time-limit end: the episode's final observation).
-        done: ``[capacity_steps, num_envs]`` float32, 1.0 where the episode ended at this step.
-        step: ``[capacity_steps, num_envs]`` int32, episode step index of ``obs`` (0 at the first).
-        terminal: ``[capacity_steps, num_envs]`` float32, 1.0 where the episode *terminated* at this
-            step (a crash: no value after it), as opposed to a time-limit end (``done`` alone), through
-            which the TD target bootstraps.
-        insert_index: ``()`` int32, next row to write.
-        size: ``()`` int32, rows filled (``<= capacity_steps``).
+    ``next_obs`` follows the step (the final observation at a time-limit end); ``done`` marks any
+    episode end, ``terminal`` only a crash (no bootstrap); ``step`` is the episode step of ``obs``;
+    ``insert_index`` is the next row to write, ``size`` the rows filled.
     """
 
     obs: jax.Array
@@ -97,12 +52,8 @@ class ReplayState:
 
 
 class Transition(NamedTuple):
-    """A time-major chunk for :func:`add_many`: every field has leading axes ``[T, num_envs]``.
-
-    ``obs``/``next_obs`` ``[T, num_envs, obs_size]``, ``action`` ``[T, num_envs, action_size]``,
-    ``reward``/``done`` ``[T, num_envs]`` and ``step`` ``[T, num_envs]`` (int); ``terminal``
-    ``[T, num_envs]`` (optional: zeros).
-    """
+    """A time-major chunk for :func:`add_many`: every field has leading axes ``[T, num_envs]``
+    (``terminal`` optional: zeros)."""
 
     obs: jax.Array
     action: jax.Array
@@ -114,14 +65,10 @@ class Transition(NamedTuple):
 
 
 class Batch(NamedTuple):
-    """A sampled batch of ``B`` transitions with windows of ``k`` observations, oldest first.
+    """``B`` sampled transitions with ``k``-observation windows ``[B, k, obs_size]``, oldest first.
 
-    ``obs_window`` ``[B, k, obs_size]`` (ends at the transition's ``obs``), ``action``
-    ``[B, action_size]``, ``reward`` ``[B]``, ``next_obs_window`` ``[B, k, obs_size]`` (ends at
-    ``next_obs``), ``done`` ``[B]``. ``horizon`` is ``None`` for one-step samples; for n-step
-    samples (:func:`sample` with ``n_step > 1``) it is ``[B]`` float32, the number ``m`` of steps
-    the sample spans: ``reward`` is then ``Σ_{i<m} γ^i r_{t+i}``, and ``next_obs_window``, ``done`` and
-    ``terminal`` ``[B]`` belong to the observation ``m`` steps later (bootstrap with ``γ^m``).
+    For n-step samples ``horizon`` ``[B]`` is the span ``m``, ``reward = Σ_{i<m} γ^i r_{t+i}`` and
+    ``next_obs_window``/``done``/``terminal`` are those of step ``t+m-1`` (bootstrap with ``γ^m``).
     """
 
     obs_window: jax.Array
@@ -174,12 +121,8 @@ def _as_fields(batch: Transition | Mapping[str, Any]) -> dict[str, Any]:
 
 
 def add_many(state: ReplayState, batch: Transition | Mapping[str, Any]) -> ReplayState:
-    """Append a time-major chunk of ``T`` rows (``1 <= T <= capacity_steps``), wrapping the ring.
-
-    ``batch`` is a :class:`Transition` (or a mapping / object with the same fields) whose fields
-    have leading axes ``[T, num_envs]``; values are cast to the stored dtypes. Row ``i`` of the
-    chunk goes to ring row ``(insert_index + i) % capacity_steps``, overwriting the oldest rows.
-    """
+    """Append a time-major chunk of ``T`` rows (``1 <= T <= capacity_steps``), overwriting the
+    oldest rows; values are cast to the stored dtypes."""
     fields = _as_fields(batch)
     c, n = state.capacity_steps, state.num_envs
     t = jnp.shape(fields["obs"])[0] if jnp.ndim(fields["obs"]) >= 1 else None
@@ -192,9 +135,7 @@ def add_many(state: ReplayState, batch: Transition | Mapping[str, Any]) -> Repla
         if jnp.shape(value) != expected:
             raise ValueError(f"{name} must have shape {expected} ([T, num_envs, ...] with "
                              f"T = {t}, num_envs = {n}), got shape {jnp.shape(value)}")
-    # Modular row indices handle the wrap in one scatter. The indices are distinct because
-    # T <= capacity_steps; on CPU this scatter copies contiguous rows, as fast as
-    # dynamic_update_slice (measured: 24.6 MB chunk in 3.3 ms either way).
+    # Modular row indices handle the wrap in one scatter (distinct, since T <= capacity_steps).
     rows = (state.insert_index + jnp.arange(t, dtype=jnp.int32)) % c
     updated = {
         name: getattr(state, name).at[rows].set(
@@ -212,9 +153,7 @@ def add_many(state: ReplayState, batch: Transition | Mapping[str, Any]) -> Repla
 def add(state: ReplayState, obs: jax.Array, action: jax.Array, reward: jax.Array,
         next_obs: jax.Array, done: jax.Array, step: jax.Array, terminal: jax.Array | None = None
         ) -> ReplayState:
-    """Append one row: ``obs``/``next_obs`` ``(num_envs, obs_size)``, ``action``
-    ``(num_envs, action_size)``, ``reward``/``done``/``step``/``terminal`` ``(num_envs,)``
-    (``terminal`` not given: zeros)."""
+    """Append one row: fields with leading axis ``num_envs`` (``terminal`` not given: zeros)."""
     if terminal is None:
         terminal = jnp.zeros(jnp.shape(done), jnp.float32)
     row = dict(obs=obs, action=action, reward=reward, next_obs=next_obs, done=done, step=step,
@@ -228,11 +167,7 @@ def add(state: ReplayState, obs: jax.Array, action: jax.Array, reward: jax.Array
 
 
 def can_sample(state: ReplayState, batch_size: int) -> jax.Array:
-    """``()`` bool: at least ``batch_size`` transitions (and so at least one row) are stored.
-
-    :func:`sample` draws with replacement, so any non-empty buffer gives valid samples; this is the
-    check callers must make (e.g. in a ``lax.cond`` or by the warm-up schedule) before training.
-    """
+    """``()`` bool: at least ``batch_size`` transitions are stored; check it before :func:`sample`."""
     b = _positive_int("batch_size", batch_size)
     return state.size * state.num_envs >= b
 
@@ -243,8 +178,7 @@ def _gather(state: ReplayState, position: jax.Array, env: jax.Array, window: int
     oldest = state.insert_index - state.size  # may be negative; rows are taken mod c
     row = (oldest + position) % c
     s = state.step[row, env]
-    # Look-back of window element j (see the module docstring): never before the episode start
-    # (s) nor before the oldest stored row (position).
+    # Look-back m_j (module docstring): never before the episode start nor the oldest stored row.
     back = jnp.arange(window - 1, -1, -1, dtype=jnp.int32)  # k-1-j for j = 0 … k-1
     back = jnp.minimum(back[None, :], jnp.minimum(s, position)[:, None])
     obs_window = state.obs[(row[:, None] - back) % c, env[:, None]]
@@ -269,8 +203,6 @@ def _n_step(state: ReplayState, position: jax.Array, env: jax.Array, window: int
     stored = position[:, None] + offsets[None, :] <= state.size - 1
     same_episode = state.step[rows, env[:, None]] == s0[:, None] + offsets[None, :]
     done = state.done[rows, env[:, None]]
-    # The cumprod keeps steps up to the first one that fails, so "no earlier step ended" is just
-    # "the previous step did not end".
     previous_not_done = jnp.pad(done[:, :-1], ((0, 0), (1, 0))) == 0
     valid = jnp.cumprod((stored & same_episode & previous_not_done).astype(jnp.int32), axis=1)
     horizon = jnp.sum(valid, axis=1)                                  # m >= 1 (step 0 is valid)
@@ -287,17 +219,9 @@ def sample(state: ReplayState, key: jax.Array, batch_size: int, window: int, n_s
            gamma=None) -> Batch:
     """Draw ``batch_size`` transitions uniformly (with replacement) over filled rows × envs.
 
-    ``batch_size``, ``window`` (k >= 1) and ``n_step`` are static Python ints. Returns a
-    :class:`Batch` with ``obs_window``/``next_obs_window`` ``[B, k, obs_size]``, ``action``
-    ``[B, action_size]``, ``reward``/``done`` ``[B]``. Callers must check :func:`can_sample` first:
-    from an empty buffer every float field is NaN (so that a loss fails loudly instead of learning
-    from zeros).
-
-    ``n_step > 1`` (needs ``gamma``, a scalar that may be traced): each sample spans the
-    ``m = min(n_step, …)`` steps ``t … t+m-1`` of its env that belong to its episode and are
-    stored, so it stops early at an episode end (time limit or ``done``) and at the newest stored
-    row; ``reward = Σ_{i<m} γ^i r_{t+i}``, ``next_obs_window``/``done`` are those of step
-    ``t+m-1`` and ``horizon = m``. The start is uniform as for one-step samples.
+    ``batch_size``, ``window`` (k) and ``n_step`` are static ints. From an empty buffer every float
+    field is NaN, so check :func:`can_sample` first. ``n_step > 1`` (needs ``gamma``) spans the
+    ``m <= n_step`` steps ``t … t+m-1`` that are stored and in the episode (see :class:`Batch`).
     """
     b = _positive_int("batch_size", batch_size)
     k = _positive_int("window", window)
@@ -305,7 +229,6 @@ def sample(state: ReplayState, key: jax.Array, batch_size: int, window: int, n_s
     if n > 1 and gamma is None:
         raise ValueError("sample with n_step > 1 needs gamma (the n-step return discounts by it)")
     key_row, key_env = jax.random.split(key)
-    # Independent uniform row position and env = uniform over the size × num_envs product.
     position = jax.random.randint(key_row, (b,), 0, jnp.maximum(state.size, 1), jnp.int32)
     env = jax.random.randint(key_env, (b,), 0, state.num_envs, jnp.int32)
     batch = _gather(state, position, env, k) if n == 1 else _n_step(state, position, env, k, n, gamma)

@@ -1,45 +1,15 @@
-"""Rigid-body quadrotor: four lagged motor thrusts, attitude dynamics, gravity (issue 14).
+"""Rigid-body quadrotor: four lagged motor thrusts, attitude dynamics, gravity (docs/task.md §1).
 
-State ``x = (p, v, q, ω, f)``: world-frame position (m) and velocity (m/s), the unit quaternion
-``q = (w, x, y, z)`` (Hamilton, scalar first) rotating body to world, the body rates ``ω`` (rad/s) and
-the four motor thrusts ``f`` (N). Frames: world z up, gravity ``-g e₃``; body z along the thrust.
-The equations (``d`` an external force in N, held over a step; ``M`` the body moment)::
+State ``x = (p, v, q, ω, f)``: world position (m) and velocity (m/s), unit quaternion ``q = (w, x, y, z)``
+(body → world), body rates ``ω`` (rad/s), motor thrusts ``f`` (N); world z up, body z along thrust::
 
-    ṗ = v
-    m v̇ = R(q) e₃ Σᵢ fᵢ - m g e₃ + d
-    q̇ = ½ q ⊗ (0, ω)
-    J ω̇ = M - ω × J ω,            J = diag(Jx, Jy, Jz)
-    ḟᵢ = (clip(f_cmd,ᵢ, 0, f_max,ᵢ) - fᵢ) / τ_m
+    ṗ = v,   m v̇ = R(q) e₃ Σᵢ fᵢ - m g e₃ + d,   q̇ = ½ q ⊗ (0, ω)
+    J ω̇ = M - ω × J ω,   ḟᵢ = (clip(f_cmd,ᵢ, 0, f_max,ᵢ) - fᵢ) / τ_m
 
-X-layout allocation, motors numbered clockwise from the front right seen from above (body x forward,
-y left, arm offset ``a`` per axis, torque/thrust ratio ``κ``)::
-
-    motor  position       spin   yaw reaction
-      1    (+a, -a, 0)    CCW      -κ f₁
-      2    (-a, -a, 0)    CW       +κ f₂
-      3    (-a, +a, 0)    CCW      -κ f₃
-      4    (+a, +a, 0)    CW       +κ f₄
-
-so ``M = Σ rᵢ × (0, 0, fᵢ) + (0, 0, Σ sᵢ κ fᵢ)``: ``Mx = a(-f₁ - f₂ + f₃ + f₄)``,
-``My = a(-f₁ + f₂ + f₃ - f₄)``, ``Mz = κ(-f₁ + f₂ - f₃ + f₄)`` (:data:`ALLOCATION`, rows T, Mx, My,
-Mz). A rotor spinning counter-clockwise pushes the body clockwise, hence ``sᵢ = -1`` for CCW. Rotor
-gyroscopic and drag terms are left out (second order for a 30 g vehicle at these speeds).
-
-Integration: classical RK4 with the command and ``d`` held (zero-order hold), ``substeps`` RK4 steps
-per call, the quaternion renormalised after each. The command is clipped once per call, so nothing
-inside a step is discontinuous and RK4 keeps its order. Everything is written per scalar component
-(no (3,)-vector algebra): under ``jax.vmap`` each component is one contiguous batch array, which XLA's
-CPU backend vectorises; 3-vector cross products and matrix products along a minor axis of size 3 do
-not. Pure functions: they jit, vmap and differentiate.
-
-Default physical parameters (Crazyflie 2.x, :class:`QuadParams`):
-  * mass 0.030 kg (RotorPy, ``rotorpy/vehicles/crazyflie_params.py``);
-  * inertia diag(16.6, 16.7, 29.3)·10⁻⁶ kg m² (Crazyflie firmware ``controller_lee.c``, after
-    J. Förster, *System identification of the Crazyflie 2.0*, ETH 2015: 16.57, 16.66, 29.26);
-  * arm 0.0325 m per axis (crazyflow's Crazyflie model: 0.046 m to the centre over √2);
-  * f_max 0.15 N per motor (thrust/weight = 4·0.15/(0.03·9.81) ≈ 2.04);
-  * κ 0.006 m, yaw moment per newton of thrust (Learning to Fly / RLtools Crazyflie model);
-  * τ_m 0.07 s, first-order motor lag (RotorPy's measured value).
+X layout, motors clockwise from the front right (body x forward, y left; 1 and 3 spin CCW):
+``Mx = a(-f₁ - f₂ + f₃ + f₄)``, ``My = a(-f₁ + f₂ + f₃ - f₄)``, ``Mz = κ(-f₁ + f₂ - f₃ + f₄)``
+(rotor gyroscopic and drag terms left out). RK4 holds the command and ``d`` over a call and
+renormalises the quaternion per substep; every function jits, vmaps and differentiates.
 """
 from __future__ import annotations
 
@@ -54,12 +24,12 @@ from flax import struct
 GRAVITY = 9.81
 """m/s² (the Crazyflie firmware's value)."""
 
-MASS = 0.030
-INERTIA = (16.6e-6, 16.7e-6, 29.3e-6)
-ARM = 0.0325
-MAX_THRUST = 0.15
-TORQUE_RATIO = 0.006
-MOTOR_TIME_CONSTANT = 0.07
+MASS = 0.030  # kg, RotorPy crazyflie_params.py
+INERTIA = (16.6e-6, 16.7e-6, 29.3e-6)  # kg m², Crazyflie firmware (Förster, ETH 2015)
+ARM = 0.0325  # m per axis: crazyflow's 0.046 m to the centre over √2
+MAX_THRUST = 0.15  # N per motor: thrust/weight ≈ 2.04
+TORQUE_RATIO = 0.006  # m, yaw moment per newton (RLtools Crazyflie model)
+MOTOR_TIME_CONSTANT = 0.07  # s, first-order motor lag (RotorPy)
 
 NUM_MOTORS = 4
 STATE_SIZE = 17
@@ -85,14 +55,8 @@ def mixer_matrix(arm: float = ARM, torque_ratio: float = TORQUE_RATIO) -> np.nda
 class QuadParams:
     """Physical parameters of one vehicle; float32 leaves, so they can be drawn per episode.
 
-    Attributes:
-      mass: m, kg.
-      inertia: (3,) diagonal of J, kg m².
-      max_thrust: (4,) f_max per motor, N.
-      motor_time_constant: τ_m, s.
-      arm: a, m (motor offset along body x and y).
-      torque_ratio: κ, m (yaw moment per newton of thrust).
-      gravity: g, m/s².
+    ``mass`` m (kg), ``inertia`` (3,) diag J (kg m²), ``max_thrust`` (4,) f_max (N),
+    ``motor_time_constant`` τ_m (s), ``arm`` a (m), ``torque_ratio`` κ (m), ``gravity`` g (m/s²).
     """
 
     mass: jax.Array
@@ -132,15 +96,11 @@ COMPONENTS: tuple[str, ...] = sum(VECTOR_FIELDS.values(), ())
 @functools.partial(jax.tree_util.register_dataclass, data_fields=list(COMPONENTS), meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class QuadState:
-    """Physical state of one vehicle, stored per scalar component (leading batch axes allowed).
+    """Physical state of one vehicle, one leaf per scalar component (leading batch axes allowed).
 
-    The vectors are properties assembled on access: ``position`` (3,) p in m, world frame (z up);
-    ``velocity`` (3,) m/s, world frame; ``quaternion`` (4,) q = (w, x, y, z), unit, body → world;
-    ``body_rate`` (3,) ω in rad/s, body frame; ``thrust`` (4,) motor thrusts in N. Each component is
-    its own leaf (``px, py, pz, vx, …, f4``: :data:`COMPONENTS`) so that a batch of states is 17
-    contiguous arrays: XLA's CPU kernels then read and write them with vector loads, where columns of
-    (batch, 3) arrays cost a strided access each (measured: a fifth of an environment step).
-    Build with :meth:`create` or :meth:`hover`; :meth:`replace` takes vectors or components.
+    Vector properties ``position``, ``velocity``, ``quaternion``, ``body_rate``, ``thrust`` (units as in
+    the module docstring) are assembled on access; per-component leaves keep a batch 17 contiguous
+    arrays, which XLA's CPU kernels read with vector loads. :meth:`replace` takes vectors or components.
     """
 
     px: jax.Array
@@ -227,10 +187,8 @@ def _split(vectors: dict) -> dict:
 
 
 def assemble(*components: jax.Array) -> jax.Array:
-    """Stack scalar (batch-shaped) components along a new last axis.
-
-    Built as a chain of selects on the axis index (as ``references.stack``): ``jnp.stack`` along the
-    minor axis compiles on CPU to a concatenation with transposes of the batch."""
+    """Stack scalar (batch-shaped) components along a new last axis, as a chain of selects:
+    ``jnp.stack`` along the minor axis compiles on CPU to transposes of the batch."""
     parts = [jnp.asarray(c)[..., None] for c in components]
     axis = jnp.arange(len(parts))
     out = parts[-1]
@@ -257,10 +215,8 @@ def rotation_matrix(quaternion: jax.Array) -> jax.Array:
 
 
 def quaternion_from_rotation(r: jax.Array) -> jax.Array:
-    """Unit quaternion ``(..., 4)`` (w ≥ 0) of rotation matrices ``(..., 3, 3)``.
-
-    Shepperd's method: of the four candidate formulas take the one whose pivot (``1 + tr R`` or
-    ``1 + 2R_ii - tr R``) is largest, so the square root never sees a number near 0."""
+    """Unit quaternion ``(..., 4)`` (w ≥ 0) of rotation matrices ``(..., 3, 3)``, by Shepperd's
+    method (the largest pivot, so the square root never sees a number near 0)."""
     r = jnp.asarray(r, jnp.float32)
     r00, r11, r22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
     trace = r00 + r11 + r22
@@ -296,8 +252,7 @@ def _derivative(y, f_cmd, inv_mass, inertia, inv_inertia, inv_tau, arm, kappa, g
     dqx = 0.5 * (qw * wx + qy * wz - qz * wy)
     dqy = 0.5 * (qw * wy + qz * wx - qx * wz)
     dqz = 0.5 * (qw * wz + qx * wy - qy * wx)
-    # Pairs summed before the difference: a symmetric pattern (a pure yaw command) then gives
-    # exactly zero roll and pitch moments in floating point.
+    # Pairs summed first: a pure yaw command then gives exactly zero roll and pitch moments.
     mx = arm * ((f3 + f4) - (f1 + f2))
     my = arm * ((f2 + f3) - (f1 + f4))
     mz = kappa * ((f2 + f4) - (f1 + f3))
@@ -320,12 +275,8 @@ def from_components(y) -> QuadState:
 
 def step_components(y, thrust_command, params: QuadParams, dt, substeps: int = 1,
                     external_force=(0.0, 0.0, 0.0), materialize=None):
-    """:func:`step` on the 17-tuple of scalar components (see :func:`components`).
-
-    ``materialize``, if given, is applied to every per-vehicle constant derived from ``params``
-    (1/m, J, 1/J, 1/τ, f_max per motor) before use: the environment passes a function that puts each
-    into its own buffer, so that batched (randomised) parameters are divided and sliced once per
-    step rather than in every kernel that reads them."""
+    """:func:`step` on the 17-tuple of scalar components. ``materialize`` (optional) is applied to
+    each per-vehicle constant (1/m, J, 1/J, 1/τ, f_max) so batched parameters are divided once."""
     keep = (lambda x: x) if materialize is None else materialize
     f_max = [keep(params.max_thrust[..., i]) for i in range(NUM_MOTORS)]
     f_cmd = tuple(jnp.clip(thrust_command[i], 0.0, f_max[i]) for i in range(NUM_MOTORS))
@@ -347,8 +298,7 @@ def step_components(y, thrust_command, params: QuadParams, dt, substeps: int = 1
         inv_norm = jax.lax.rsqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         return y[:6] + (qw * inv_norm, qx * inv_norm, qy * inv_norm, qz * inv_norm) + y[10:]
 
-    # A few substeps are written out (XLA fuses across them); more run as a loop, whose body is
-    # compiled once (32 written-out substeps took minutes to compile).
+    # More than two substeps run as a loop: written out, 32 substeps took minutes to compile.
     if substeps <= 2:
         for _ in range(substeps):
             y = rk4(y)
@@ -358,16 +308,10 @@ def step_components(y, thrust_command, params: QuadParams, dt, substeps: int = 1
 
 def step(state: QuadState, thrust_command: jax.Array, params: QuadParams, dt: float,
          substeps: int = 1, external_force: jax.Array | None = None) -> QuadState:
-    """Advance by ``dt`` s: ``substeps`` RK4 steps of ``dt/substeps``, command and force held.
+    """Advance by ``dt`` s: ``substeps`` (static) RK4 steps, command and force held.
 
-    Args:
-      state: the current :class:`QuadState`.
-      thrust_command: ``(4,)`` commanded motor thrusts, N; clipped to ``[0, f_max]`` here (once per
-        call). Must be finite (the environment sanitises actions).
-      params: :class:`QuadParams` (may be traced: drawn per episode).
-      dt: step length, s.
-      substeps: RK4 steps per call (static).
-      external_force: optional ``(3,)`` world-frame force d, N.
+    ``thrust_command`` ``(4,)`` N, finite, clipped to ``[0, f_max]`` once per call; ``params`` may be
+    traced; ``external_force`` an optional ``(3,)`` world-frame force d in N.
     """
     if not (isinstance(substeps, int) and substeps >= 1):
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
