@@ -1,42 +1,19 @@
 """Checkpoints of a multi-seed training run, written between compiled chunks (orbax).
 
-A checkpoint holds everything needed to continue bit for bit: the batched
-:class:`~uavjax.trainer.TrainState` of all seeds (parameters, optimiser moments, replay buffer, expert
-data, keys), the number of chunks completed, the logs so far, the seeds and the
-:class:`~uavjax.config.TrainConfig` (as JSON).
+A checkpoint holds all that continuing bit for bit needs: the batched :class:`~uavjax.trainer.TrainState`,
+the chunks completed (``step``; 0 after BC pre-training), the logs, the seeds and the
+:class:`~uavjax.config.TrainConfig`. Layout: ``directory/<step>/state/`` (a flat ``leaf_00000 …`` dict)
+and ``directory/<step>/meta/`` (JSON: config, seeds, logs, leaf paths, shapes and dtypes, and a SHA-256
+over it all and the leaf bytes). Guarantees:
 
-Layout (one orbax ``CheckpointManager`` directory)::
-
-    directory/<step>/state/   the state's leaves as a flat dict ``leaf_00000 …`` (orbax ``StandardSave``)
-    directory/<step>/meta/    JSON: format version, config, seeds, logs, the leaves' key paths,
-                              shapes and dtypes, and a SHA-256 over all of it and the leaf bytes
-
-``step`` counts completed chunks (0: after behaviour-cloning pre-training, before the first chunk).
-
-Guarantees, and what each rests on:
-
-* Atomic: orbax writes a step into ``<step>.orbax-checkpoint-tmp-<n>/`` and renames it to ``<step>/``
-  only after every item is written (``AtomicRenameTemporaryPath``), and lists only renamed steps; a
-  process killed mid-write leaves a tmp directory that is never restored (``tests/test_checkpoint.py``
-  kills a writer just before the rename). Orbax does not fsync before the rename, so after a power
-  loss a renamed step may still hold short files: the checksum below catches that.
-* Integrity: orbax restores an altered data byte silently (verified: a flipped byte in a chunk of the
-  ocdbt store came back as a wrong value with no error), so :meth:`Checkpointer.restore` recomputes
-  the SHA-256 over the metadata and the restored bytes and rejects any difference; read errors of a
-  truncated or missing file are re-raised as :class:`CheckpointError` naming the step.
-* Exact structure: the target pytree's key paths, shapes and dtypes must equal the recorded ones; the
-  restored leaves are put back with the target's treedef, so the result has the exact structure
-  (including static fields) of the target.
-* Same run only: a checkpoint of another config (or other seeds, expert dataset, hyperparameter
-  grid, recorded in ``extra["grid"]``) is rejected by :class:`ConfigMismatchError`, which names the
-  differing fields. A field the checkpoint does not know (added to the config code later) counts as
-  the same when it holds its default value. (Changes to the training *code* are not detected.)
-* No pickle in the files: arrays go through tensorstore, metadata through JSON.
-* A failed write (disk full, no permission) raises :class:`CheckpointWriteError` naming the step and
-  the latest complete checkpoint, which stays intact; the failed step's temporary directory is removed.
-* Saves are synchronous: when :meth:`Checkpointer.save` returns the step is on disk, so the caller may
-  donate the saved buffers to the next chunk right away. Host copies are taken without leaving a
-  numpy view on the device buffers (a view would silently turn the next donation into a copy).
+* atomic: orbax renames ``<step>.orbax-checkpoint-tmp-<n>/`` only when complete; it neither fsyncs nor
+  notices a flipped data byte, so :meth:`Checkpointer.restore` checks the SHA-256;
+* exact structure: the target's key paths, shapes and dtypes must equal the recorded ones;
+* same run only: another config, seeds, expert or grid raise :class:`ConfigMismatchError` (a field the
+  checkpoint lacks counts as the same at its default); training-code changes are not detected;
+* no pickle; a failed write raises :class:`CheckpointWriteError` and keeps the latest complete step;
+* saves are synchronous and host copies leave no numpy view on device buffers (a view would turn the
+  next donation into a copy).
 """
 from __future__ import annotations
 
@@ -99,7 +76,6 @@ class Checkpoint:
     path: Path
 
 
-# -- helpers --------------------------------------------------------------------------------------
 def _canonical(obj: Any) -> bytes:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=True).encode()
 
@@ -131,12 +107,9 @@ def config_differences(saved: dict, current: dict) -> list[str]:
 
 
 def config_mismatches(saved: dict, config: TrainConfig) -> tuple[list[str], list[str]]:
-    """``(mismatching, added)`` dotted field names between a checkpoint's config dict and ``config``.
-
-    A field that the checkpoint's config lacks (it was written before the field existed) and that
-    ``config`` holds at its default value is *added*, not a mismatch: the default is meant to keep the
-    earlier behaviour. Everything else that differs is a mismatch.
-    """
+    """``(mismatching, added)`` dotted field names between a checkpoint's config dict and ``config``;
+    a field the checkpoint lacks that ``config`` holds at its default (it keeps the old behaviour) is
+    *added*, not a mismatch."""
     differ = config_differences(saved, config.to_dict())
     if not differ:
         return [], []
@@ -172,8 +145,7 @@ def _leaf_table(tree) -> tuple[list[str], list[Any], Any]:
 
 @contextlib.contextmanager
 def _quiet_orbax():
-    """orbax logs every save, restore and option adjustment through absl at INFO/WARNING level;
-    silence that (only while orbax runs) so that a training's output stays readable."""
+    """Silence orbax's absl INFO/WARNING logs of every save and restore while orbax runs."""
     logger = _logging.getLogger("absl")
     level = logger.level
     logger.setLevel(_logging.ERROR)
@@ -183,7 +155,6 @@ def _quiet_orbax():
         logger.setLevel(level)
 
 
-# -- the checkpointer -----------------------------------------------------------------------------
 class Checkpointer:
     """Saves and restores the checkpoints of one run in ``directory``, keeping the latest ``keep``.
 
@@ -200,10 +171,8 @@ class Checkpointer:
         self.keep = keep
         multiprocessing, items = {}, dict(item_names=_ITEMS)
         if jax.process_count() > 1:
-            # One process of a jax.distributed cluster (uavjax.processes): its checkpoints are its
-            # own, so orbax must act for this process alone (by default it writes from process 0
-            # and synchronises every process). NumPy arrays it still writes from process 0 only:
-            # uavjax.cluster_checkpoint writes a member's checkpoints from a helper process.
+            # Each cluster member owns its checkpoints, so orbax acts for this process alone. It still
+            # writes NumPy arrays from process 0 only: uavjax.cluster_checkpoint uses a helper process.
             me = jax.process_index()
             alone = ocp.options.MultiprocessingOptions(
                 primary_host=me, active_processes={me}, barrier_sync_key_prefix=f"uavjax_process_{me}")
@@ -222,7 +191,6 @@ class Checkpointer:
             self._manager = ocp.CheckpointManager(self.directory, options=options, **items)
         _remove_unfinished(self.directory)  # of a crashed or failed save (never listed as steps)
 
-    # -- context manager ----------------------------------------------------------------------------
     def __enter__(self) -> "Checkpointer":
         return self
 
@@ -233,7 +201,6 @@ class Checkpointer:
         with _quiet_orbax():
             self._manager.close()
 
-    # -- queries ------------------------------------------------------------------------------------
     @property
     def steps(self) -> list[int]:
         """Completed (finalised) steps on disk, ascending."""
@@ -249,14 +216,10 @@ class Checkpointer:
     def step_path(self, step: int) -> Path:
         return self.directory / str(step)
 
-    # -- save -----------------------------------------------------------------------------------------
     def save(self, step: int, state: Any, *, config: TrainConfig, seeds: Sequence[int], logs: Any = None,
              extra: dict | None = None, expert_sha256: str | None = None) -> Path:
-        """Write ``state`` (any pytree of arrays) as step ``step``; returns the step's directory.
-
-        ``logs`` and ``extra`` must be JSON-able (numpy values are converted exactly). A step that
-        already exists is replaced. Older steps beyond the latest ``keep`` are deleted.
-        """
+        """Write ``state`` (a pytree of arrays) as step ``step``, replacing it if present; returns its
+        directory. ``logs`` and ``extra`` must be JSON-able; steps beyond the latest ``keep`` go."""
         paths, leaves, _ = _leaf_table(state)
         host = [host_copy(leaf) for leaf in leaves]
         meta = to_jsonable({
@@ -288,9 +251,8 @@ class Checkpointer:
                                                                  meta=ocp.args.JsonSave(meta)), force=True)
                 self._manager.wait_until_finished()
         except Exception as e:  # noqa: BLE001 - ENOSPC, EACCES, EIO, … all mean "not written"
-            # orbax wrote into a temporary directory that is never listed; free its space now, once
-            # the writes still running in orbax's background threads have ended (they would
-            # recreate parts of it). The next Checkpointer of this directory removes any leftover.
+            # Free the never-listed temporary directory once orbax's background writes have ended
+            # (they would recreate parts of it); the next Checkpointer removes any leftover.
             with contextlib.suppress(Exception), _quiet_orbax():
                 self._manager.wait_until_finished()
             for thread in set(threading.enumerate()) - threads_before:
@@ -309,7 +271,6 @@ class Checkpointer:
                 f"{_short(e)}); {where}", step=int(step), kept=kept) from e
         return self.step_path(step)
 
-    # -- restore --------------------------------------------------------------------------------------
     def read_meta(self, step: int) -> dict:
         """The JSON metadata of ``step`` (not yet checked against the state's bytes)."""
         ocp = self._ocp
@@ -332,14 +293,10 @@ class Checkpointer:
     def restore(self, target: Any, *, config: TrainConfig, seeds: Sequence[int] | None = None,
                 step: int | None = None, expert_sha256: str | None = None,
                 grid: list | None = None) -> Checkpoint:
-        """Restore ``step`` (default: the latest) into the structure of ``target``.
-
-        ``target`` is a pytree like the saved state (arrays or ``jax.ShapeDtypeStruct``s): its key
-        paths, shapes and dtypes must match the recorded ones. ``config`` (and ``seeds``,
-        ``expert_sha256`` when given) must equal the checkpoint's, and ``grid`` (``Grid.to_json()``,
-        ``None`` for a run without one) the grid it records, else :class:`ConfigMismatchError`.
-        Any damage is a :class:`CheckpointError`. The returned state's leaves are numpy arrays.
-        """
+        """Restore ``step`` (default: the latest) into the structure of ``target`` (arrays or
+        ``ShapeDtypeStruct``s; numpy leaves come back). ``config``, ``seeds``, ``expert_sha256`` and ``grid``
+        (``Grid.to_json()`` or ``None``) must match, else :class:`ConfigMismatchError`; damage is a
+        :class:`CheckpointError`."""
         ocp = self._ocp
         if step is None:
             step = self.latest_step
@@ -349,7 +306,6 @@ class Checkpointer:
         meta = self.read_meta(step)
         _check_same_run(meta, path, config, seeds, expert_sha256, warn=True, grid=grid)
 
-        # The same structure?
         paths, target_leaves, treedef = _leaf_table(target)
         recorded = meta.get("leaves", [])
         expected = [{"path": p, "shape": list(np.shape(t)), "dtype": np.dtype(t.dtype).str}
@@ -358,7 +314,6 @@ class Checkpointer:
             raise CheckpointError(f"checkpoint {path} does not fit the target structure: "
                                   f"{_structure_difference(recorded, expected)}")
 
-        # The bytes.
         abstract = {f"leaf_{i:05d}": jax.ShapeDtypeStruct(tuple(e["shape"]), np.dtype(e["dtype"]))
                     for i, e in enumerate(expected)}
         try:
@@ -395,9 +350,8 @@ class Checkpointer:
 
 
 def _remove_unfinished(directory: Path, step: int | None = None) -> None:
-    """Delete orbax's temporary directories of unfinished saves (``<step>.orbax-checkpoint-tmp…``):
-    they are never complete checkpoints (a save renames its directory only when every item is
-    written). One writer per directory is assumed, as everywhere in this module."""
+    """Delete orbax's temporary directories of unfinished saves (``<step>.orbax-checkpoint-tmp…``),
+    never complete checkpoints; one writer per directory is assumed."""
     pattern = f"{int(step)}.orbax-checkpoint-tmp*" if step is not None else "*.orbax-checkpoint-tmp*"
     for leftover in directory.glob(pattern):
         if leftover.name.split(".", 1)[0].isdigit():

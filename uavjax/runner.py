@@ -1,36 +1,14 @@
 """The Python driver of a multi-seed training run: compile once, run chunk by chunk, checkpoint, resume.
 
-:func:`run_training` runs every seed of one :class:`~uavjax.config.TrainConfig` in one vmapped
-program. It compiles ``init``, ``pretrain`` and ``run_chunk`` ahead of time (the compile time is
-reported apart from the run time), runs behaviour-cloning pre-training, then the chunks one by one:
-
-* between chunks (where :mod:`jax.debug.callback` would be unreliable, NOTES) it updates a tqdm bar,
-  checks every flagged round (``RoundLog.nonfinite``), the losses, the evaluation and every array of
-  the state for non-finite values and stops with :class:`NonFiniteError` naming the quantity and the
-  round, before anything of that chunk is written (:mod:`uavjax.nonfinite`; the last good checkpoint
-  stays the latest);
-* it writes a checkpoint (:mod:`uavjax.checkpoint`) at every chunk end (and after pre-training);
-* a later call with ``resume=True`` continues from the latest complete checkpoint, bit for bit;
-* the state is donated to the chunk call, so XLA updates the buffers in place instead of holding two
-  copies of the replay buffer.
-
-An output directory that cannot be written or holds another run is refused first
-(:mod:`uavjax.run_dir`). At the end it writes, for each seed ``i``, ``out_dir/<name>/seed_<i>/``
-(``name``: the algorithm by default) with
-
-* ``policy/``: the actor (:func:`uavjax.policy.save_policy`, loadable by :func:`uavjax.load_policy`);
-* ``train_log.csv``: one row per round (episodes so far, training return mean/std over the round's
-  episodes, critic loss, actor loss, mean Q, the non-finite flag, the critic and actor updates and the
-  random warm-up steps the round ran, :class:`~uavjax.trainer.RoundLog`) with the deterministic
-  evaluation of the chunk's end on the chunk's last round;
-* ``bc_loss.csv`` (behaviour-cloning agents): the pre-training loss per step;
-* ``metrics.json`` (with, for BC agents, ``training.bc_start_eval``: the cloned actor's deterministic
-  evaluation before the online phase): SPEC §4 metrics of the *loaded* policy (its functional form scanned by
-  :mod:`uavjax.evaluation`) on the training task, deterministic, from rest, without action noise,
-  plus the run's timings.
-
-Compiled programs are cached per (config, number of seeds, expert shapes) within the process, so a
-second run of the same configuration (another output directory, a resume) compiles nothing.
+:func:`run_training` runs every seed of one :class:`~uavjax.config.TrainConfig` in one vmapped program
+(compiled ahead of time, cached per config, seed count and expert shapes): behaviour-cloning
+pre-training, then the chunks. Between chunks (``jax.debug.callback`` is unreliable inside the
+program) it updates the progress bar and stops on a non-finite value before that chunk is written
+(:mod:`uavjax.nonfinite`); it checkpoints at chunk ends and ``resume=True`` continues bit for bit. The
+state is donated to each chunk so that the replay buffer is not held twice. At the end each seed gets
+``out_dir/<name>/seed_<i>/`` with ``policy/``, ``train_log.csv`` (:class:`~uavjax.trainer.RoundLog` rows
+and the chunk-end evaluation), ``bc_loss.csv`` (BC agents) and ``metrics.json``: docs/task.md §4
+metrics of the loaded policy on the training task (deterministic, from rest, no action noise).
 """
 from __future__ import annotations
 
@@ -123,13 +101,11 @@ def _prepare_expert(config: TrainConfig, expert) -> ExpertDataset:
         if not np.all(np.isfinite(np.asarray(getattr(expert, name)))):
             raise ValueError(f"the expert dataset's {name} hold non-finite values (NaN or inf): "
                              "refusing to clone them")
-    # Metadata is a static pytree field: keep it out of the compiled program's signature, so that two
-    # experts of the same shapes share one compiled program.
+    # Metadata is a static pytree field: dropped so that experts of the same shapes share one program.
     return ExpertDataset(observations=jnp.asarray(expert.observations, jnp.float32),
                          actions=jnp.asarray(expert.actions, jnp.float32), metadata={})
 
 
-# -- compiled programs (uavjax.programs) ----------------------------------------------------------
 def _policy_evaluator(programs: _Programs, policy):
     """One jitted deterministic evaluation for every policy of this config (parameters as input)."""
     if programs.evaluate_policy is None:
@@ -144,58 +120,34 @@ def _policy_evaluator(programs: _Programs, policy):
     return programs.evaluate_policy
 
 
-# -- the driver -----------------------------------------------------------------------------------
 def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str | Path,
                  expert: ExpertDataset | str | Path | None = None, resume: bool = True,
                  progress: bool = True, *, keep_checkpoints: int = 3, checkpoint_every: int | None = 1,
                  checkpoint_interval: float | None = None, stop_after_chunks: int | None = None, overwrite: bool = False,
                  name: str | None = None, grid: Grid | dict | Sequence[str] | None = None,
                  process: ProcessShare | tuple[int, int] | None = None) -> TrainingResult:
-    """Train ``config`` for every seed (see the module docstring for what is written where).
+    """Train ``config`` for every seed; returns a :class:`TrainingResult`.
 
     Args:
-      config: the run.
-      seeds: a count (``4`` → seeds 0–3) or the seeds themselves (with ``process``: all the run's
-        seeds, of which this process trains its share).
-      out_dir: results go to ``out_dir/<name>/`` (checkpoints in its ``checkpoints/``).
-      name: the run's directory name (default: ``config.algorithm``; a registered variant of
-        :mod:`uavjax.algorithms` or a study's method uses its own name).
-      expert: the behaviour-cloning data (an :class:`ExpertDataset` or a file of
-        :func:`uavjax.experts.save`); required by ``td3_bc``/``td3_lstm_bc``, ignored otherwise.
-      resume: continue from the latest complete checkpoint if there is one; ``False`` deletes this
-        run's old checkpoints and starts over.
-      overwrite: replace a run of another config, seeds or expert data found in
-        ``out_dir/<algorithm>/`` (its checkpoints and ``seed_*`` outputs); without it such a
-        directory is refused with :class:`~uavjax.checkpoint.ConfigMismatchError` naming the
-        differing fields, before anything is compiled.
-      progress: show a tqdm bar (on stderr) and print the timings.
-      keep_checkpoints: how many of the latest checkpoints to keep.
-      checkpoint_every: write a checkpoint after every this many chunks (``None``: no chunk rule);
-        one is always written after the last chunk and where ``stop_after_chunks`` stops.
-      checkpoint_interval: also write one when this many seconds have passed since the last
-        (``None``: no time rule). The parameters are copied to the host and scanned for non-finite
-        values when a checkpoint is written; the per-round flags (``RoundLog.nonfinite``: actions,
-        losses, parameters), losses and evaluations are checked after every chunk.
-      stop_after_chunks: return after this many chunks have been run in this call (checkpoint
-        written, no final outputs): for time-boxed jobs; a later call resumes.
-      grid: a hyperparameter grid (:class:`uavjax.grid.Grid`, a ``{field: values}`` mapping or
-        ``FIELD=V1,V2`` strings): every point × every seed is one run of the same compiled program;
-        the outputs go to ``out_dir/<name>/<run id>/seed_<i>/``, each policy saved with its point's
-        config. A checkpoint records the grid: resuming with another is a ConfigMismatchError.
-        :func:`uavjax.grid_report.run_grid` adds the ranked table and the plot.
-      process: this process's place in a run shared by several (:class:`uavjax.processes.ProcessShare`
-        or ``(index, count)``; every process makes the same call with its own index): it trains its
-        contiguous share of ``seeds``, writes their outputs where one process would and keeps its
-        checkpoints in ``checkpoints/process_<index>_of_<count>/``; the result holds that share.
-        In a ``jax.distributed`` cluster (:func:`uavjax.processes.join_cluster`) it is required and
-        must be this process's place in the cluster.
+      seeds: a count (``4`` → seeds 0–3) or the seeds (with ``process``: all of the run's).
+      out_dir, name: results go to ``out_dir/<name>/`` (default name ``config.algorithm``).
+      expert: the BC data (an :class:`ExpertDataset` or a file of :func:`uavjax.experts.save`),
+        required by ``td3_bc``/``td3_lstm_bc``.
+      resume: continue from the latest complete checkpoint; ``False`` deletes this run's checkpoints.
+      overwrite: replace another run found in ``out_dir/<name>/``; without it that is a
+        :class:`ConfigMismatchError`, raised before anything is compiled.
+      checkpoint_every, checkpoint_interval: checkpoint every this many chunks / seconds (``None``: no
+        such rule); one is always written after the last chunk and at ``stop_after_chunks``.
+      stop_after_chunks: return after this many chunks (time-boxed jobs; a later call resumes).
+      grid: a hyperparameter grid (:class:`uavjax.grid.Grid`, ``{field: values}`` or ``FIELD=V1,V2``):
+        every point × seed is one run of the same program, written to ``<name>/<run id>/seed_<i>/``.
+      process: this process's share of a multi-process run (:class:`ProcessShare` or ``(index,
+        count)``), required in a ``jax.distributed`` cluster; checkpoints in ``process_<i>_of_<n>/``.
 
     Raises:
-      ConfigMismatchError: the directory holds another run (and ``overwrite`` is off).
-      OutputError: the directory cannot be written (before anything is compiled), or writing the
-        final outputs failed (the complete training is kept in its last checkpoint: rerun).
-      CheckpointWriteError: a checkpoint write failed (disk full …); the previous one is intact.
-      NonFiniteError: a NaN/inf appeared (the last good checkpoint is kept).
+      ConfigMismatchError; OutputError (unwritable directory, or the final outputs failed: the
+      finished training is in its last checkpoint); CheckpointWriteError (the previous checkpoint is
+      intact); NonFiniteError (the last good checkpoint is kept).
     """
     if checkpoint_every is not None and not is_integer(checkpoint_every, 1):
         raise ValueError(f"checkpoint_every = {checkpoint_every!r} is invalid: allowed an integer >= 1 "
@@ -289,8 +241,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                            and time.perf_counter() - last_save >= checkpoint_interval))
                 host = None
                 if flagged or due or chunk + 1 == config.num_chunks or stopping:
-                    # The state is scanned where it is written, and where the logs flag a fault (to
-                    # name the quantities): no view of the donated buffers is left behind.
+                    # Copied (and scanned) only where written or flagged: no view of donated buffers stays.
                     t = time.perf_counter()
                     host = jax.tree.map(host_copy, state)
                     run_seconds += time.perf_counter() - t
@@ -371,7 +322,7 @@ def _evaluation_task(config: TrainConfig) -> dict:
     """What the deterministic evaluation of ``metrics.json`` flew (``config.env.evaluation_config()``)."""
     env = config.env.evaluation_config()
     if config.task == "paper":
-        return {"task": "training task, from rest, no action noise, deterministic policy (SPEC §4)",
+        return {"task": "training task, from rest, no action noise, deterministic policy (docs/task.md §4)",
                 "integrator": env.integrator, "dt": env.dt, "episode_steps": env.episode_steps,
                 "trajectory": env.trajectory}
     return {"task": f"{config.task}: the nominal vehicle on the reference, started on it, deterministic policy",
