@@ -1,45 +1,24 @@
-"""The quadrotor tracking task as a brax ``Env`` (issue 14): ``make_env("quadrotor")``.
+"""The quadrotor tracking task as a brax ``Env``: ``make_env("quadrotor")`` (docs/task.md §1–2).
 
-One instance is one vehicle; batch it with ``jax.vmap`` or :class:`~uavjax.envs.wrappers.VectorEnv`
-(which restarts a finished episode with a fresh key: new reference, parameters, start and noise).
+Action (4,): normalised motor commands ``u ∈ [-1, 1]`` (clipped), ``f_cmd,i = (u_i + 1)/2 · f_max,i`` of
+the vehicle's own f_max: motor commands, not thrust and body rates, because the motor lag and
+saturation they act on are where a tracking controller can beat Lee's. Observation at step t
+(:func:`observation_layout`; 34 numbers with four previews):
 
-Action (4,): normalised motor commands ``u ∈ [-1, 1]`` (clipped), motor ``i`` commanded to
-``f_cmd,i = (u_i + 1)/2 · f_max,i`` (the vehicle's own f_max, so a weaker motor gives less for the same
-command). Motor commands, not collective thrust and body rates, are the default action: they are what
-the motor lag and the saturation act on, which is where a tracking controller can beat Lee's (a
-body-rate interface would hide the inner loop inside the simulator). Motor numbering and the
-allocation: :mod:`uavjax.envs.quadrotor_dynamics`.
-
-Observation at step t (``observation_layout``; with the default four previews 34 numbers):
-
-====================  ====  =================================================================
-name                  size  content
 ====================  ====  =================================================================
 position_error        3     ``p_t - p_ref(t·dt)``, world frame, m
 velocity_error        3     ``v_t - v_ref(t·dt)``, m/s
-rotation              9     ``R(q_t)`` row-major (body → world; column 3 is the thrust axis)
+rotation              9     ``R(q_t)`` row-major (body → world)
 body_rate             3     ``ω_t``, rad/s
-last_action           4     ``u_{t-1}`` as applied (clipped); at reset the nominal hover command
+last_action           4     ``u_{t-1}`` as applied; at reset the nominal hover command
 preview               3K    ``p_ref((t + n_k)·dt) - p_ref(t·dt)`` for ``n_k`` in preview_steps, m
 ====================  ====  =================================================================
 
-With ``privileged_observation=True`` the critic's extras follow (``PRIVILEGED_LAYOUT``, 16 numbers):
-the true motor thrusts as ``2 f/f_max,nominal - 1``, the drawn parameters as ratios to nominal minus
-1 (mass, inertia (3), f_max per motor (4), τ_m) and the current external force over the nominal
-weight ``m g``. ``observation_size`` counts them, ``actor_observation_size`` does not.
-
-Reward of step t → t+1: minus the cost of :class:`QuadrotorConfig` on the post-step state and the
-target at (t+1)·dt, minus ``termination_penalty`` if the step terminates. ``done`` is 1.0 when the
-episode terminates (position error above ``max_position_error``, or below ``ground_height``) or hits
-the time limit; ``info["truncation"]`` is 1.0 only for a time limit without termination (bootstrap
-through it); ``metrics["crashed"]`` is 1.0 for a termination.
-
-``state.info``: ``target_position``, ``target_velocity`` (of the step shown in obs, as the paper env),
-``step`` (int32), ``rng`` (per-step noise key), ``truncation``, ``nonfinite_action``, ``last_action``
-(4,), ``reference`` (the :class:`~uavjax.envs.quadrotor_references.Harmonic` coefficients of the
-episode), ``preview_basis`` (cos, sin of ``w·τ_k``), ``params`` (the episode's
-:class:`~uavjax.envs.quadrotor_dynamics.QuadParams`) and ``force`` (the noise force for the next step,
-N). ``state.metrics``: ``position_error`` (|e_p| of the last step, m), ``crashed``.
+``privileged_observation=True`` appends the critic's 16 extras (``PRIVILEGED_LAYOUT``: true thrusts,
+parameter ratios to nominal minus 1, force over ``m g``), not counted by ``actor_observation_size``.
+Reward of step t → t+1: minus the :class:`QuadrotorConfig` cost at the post-step state and target,
+minus ``termination_penalty`` on a crash (position error above ``max_position_error`` or height below
+``ground_height``); ``done`` at a crash or the time limit, ``info["truncation"]`` only for the latter.
 """
 from __future__ import annotations
 
@@ -97,10 +76,8 @@ def observation_layout(config: QuadrotorConfig) -> dict[str, slice]:
 
 
 def observation_scale(config: QuadrotorConfig) -> tuple[float, ...]:
-    """A typical magnitude of each element of the actor's observation, for networks that divide
-    their inputs by it: position error 0.1 m, velocity error 0.5 m/s, rotation 1, body rates 2 rad/s,
-    last action 1, and each preview offset ``2 m/s × its look-ahead time`` (so that it reads as the
-    reference's mean velocity over the look-ahead, in units of 2 m/s)."""
+    """A typical magnitude of each actor observation element, for networks that divide by it (a
+    preview offset: ``2 m/s × its look-ahead time``, the reference's mean velocity in units of 2 m/s)."""
     scale = [0.1] * 3 + [0.5] * 3 + [1.0] * 9 + [2.0] * 3 + [1.0] * 4
     for t in config.preview_times:
         scale += [2.0 * t] * 3
@@ -117,11 +94,9 @@ def hover_command(config: QuadrotorConfig) -> float:
 
 def flat_attitude(acceleration: jax.Array, jerk: jax.Array, gravity: float | jax.Array
                   ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """The attitude and body rates that an acceleration and jerk need at yaw 0 (Lee's construction).
-
-    ``b₃ = (a + g e₃)/|a + g e₃|``, ``b₂ = b₃ × e₁ / |·|``, ``b₁ = b₂ × b₃``; body rates
-    ``(-h·b₂, h·b₁, 0)`` with ``h = (j - (b₃·j) b₃)/|a + g e₃|``. Returns ``(R (3, 3), ω (3,),
-    |a + g e₃|)``."""
+    """The attitude and body rates that an acceleration and jerk need at yaw 0 (Lee's construction):
+    ``b₃ = (a + g e₃)/|a + g e₃|``, ``b₂ = b₃ × e₁ / |·|``, ``b₁ = b₂ × b₃``, ``ω = (-h·b₂, h·b₁, 0)`` with
+    ``h = (j - (b₃·j) b₃)/|a + g e₃|``. Returns ``(R (3, 3), ω (3,), |a + g e₃|)``."""
     f = acceleration + jnp.asarray([0.0, 0.0, 1.0], jnp.float32) * gravity
     norm = jnp.linalg.norm(f)
     b3 = f / norm
@@ -158,7 +133,6 @@ class QuadrotorEnv(Env):
         self._reference = self.config.reference_coefficients()
         self._preview_basis = qref.preview_basis(self._reference, self.config.preview_times)
 
-    # -- brax Env API -------------------------------------------------------------------------------------
     @property
     def observation_size(self) -> int:
         extra = PRIVILEGED_SIZE if self.config.privileged_observation else 0
@@ -178,8 +152,7 @@ class QuadrotorEnv(Env):
         return "uavjax"
 
     def reset(self, rng: jax.Array) -> State:
-        """Start an episode: draw the reference (``reference_distribution``), the vehicle's parameters
-        (the spreads), the start (``initial_state``) and the noise force's first value."""
+        """Start an episode: draw the reference, the vehicle's parameters, the start and the noise force."""
         ref_key, param_key, init_key, noise_key = jax.random.split(rng, 4)
         reference = (qref.sample_training(ref_key, self.config.training_families)
                      if self.config.reference_distribution == "train"
@@ -239,19 +212,15 @@ class QuadrotorEnv(Env):
         if not jnp.issubdtype(action.dtype, jnp.floating):
             raise TypeError(f"action must be a floating-point array of shape ({ACTION_SIZE},), "
                             f"got dtype {action.dtype}")
-        # The action into one buffer first: the policy that produced it (fused by XLA into every
-        # consumer) would otherwise be re-evaluated by each of them.
+        # The action into one buffer: otherwise each consumer re-evaluates the policy fused into it.
         action = compute_once(action.astype(jnp.float32))
         finite = jnp.isfinite(action)
-        # Each motor's command as its own contiguous buffer (compute_once): read as strided columns
-        # of the (batch, 4) action in every RK4 kernel (as the state's columns were, before the
-        # state was stored per component), they made the step 1.6x slower.
+        # Each motor's command in its own contiguous buffer: strided columns slow every RK4 kernel.
         u_parts = tuple(compute_once(jnp.clip(jnp.where(finite[i], action[i], 0.0), -1.0, 1.0))
                         for i in range(ACTION_SIZE))
         u = qd.assemble(*u_parts)
         info = state.info
-        # A nominal vehicle's parameters are compile-time constants: read from info they would be
-        # per-environment arrays, and XLA re-derives 1/m, 1/J, 1/τ in every kernel that uses them.
+        # Nominal parameters as compile-time constants: XLA would re-derive 1/m, 1/J, 1/τ per kernel.
         params: qd.QuadParams = info["params"] if cfg.randomized else self._nominal
         command = tuple((u_parts[i] + 1.0) * 0.5 * params.max_thrust[i] for i in range(ACTION_SIZE))
         # No force at all: the zeros stay compile-time constants rather than an input array.
@@ -266,17 +235,12 @@ class QuadrotorEnv(Env):
                    if cfg.force_noise_correlation_time > 0 else 0.0)
             next_force = (rho * next_force + cfg.force_noise_std * math.sqrt(1.0 - rho * rho)
                           * jax.random.normal(key, (3,), jnp.float32))
-        # The state is stored per component (QuadState): under vmap each is one contiguous array,
-        # which the RK4 kernels read with vector loads (strided columns of (batch, 3) arrays made
-        # the whole step 1.6x slower, measured at batch 16384).
         y0 = state.pipeline_state.components()
         force_parts = (0.0, 0.0, 0.0) if force is None else tuple(compute_once(force[i])
                                                                    for i in range(3))
         y = qd.step_components(y0, command, params, cfg.dt, cfg.substeps, force_parts,
                                materialize=compute_once if cfg.randomized else None)
-        # The new state into one buffer per component (see compute_once): otherwise every kernel
-        # that reads a component (the observation, the reward, the state's own (3,) vectors)
-        # re-derives it through the whole RK4 step.
+        # One buffer per component (compute_once): otherwise each reader re-derives it through RK4.
         y = tuple(compute_once(x) for x in y)
         next_step = info["step"] + 1
         t = next_step.astype(jnp.float32) * cfg.dt
@@ -338,7 +302,6 @@ class QuadrotorEnv(Env):
             return self._reference, self._preview_basis
         return info["reference"], info["preview_basis"]
 
-    # -- pieces ---------------------------------------------------------------------------------------------
     def sample_params(self, rng: jax.Array) -> qd.QuadParams:
         """The vehicle of one episode: nominal values times ``1 + U[-s, s]`` (per axis / motor)."""
         cfg = self.config
@@ -386,10 +349,8 @@ class QuadrotorEnv(Env):
                 force / (cfg.mass * cfg.gravity)]
 
     def _observation(self, scalars: list, y, params: qd.QuadParams, force: jax.Array) -> jax.Array:
-        """The observation from its actor part as a flat list of scalars (the layout's order) and,
-        for the privileged part, the state components ``y``, the vehicle and the force."""
-        # Scalars joined by one concatenation: vectors assembled first and then concatenated made
-        # XLA evaluate the assembly's selects per output element.
+        """The observation from its actor part as scalars in layout order (one concatenation: assembled
+        vectors made XLA evaluate selects per element) and the privileged part."""
         parts = [jnp.asarray(x, jnp.float32)[None] for x in scalars]
         thrust = jnp.concatenate([x[None] for x in y[13:17]]) if self.config.privileged_observation \
             else None
@@ -397,9 +358,8 @@ class QuadrotorEnv(Env):
 
 
 def _target_components(reference: qref.Harmonic, basis, t, preview_times):
-    """Per-axis scalars of the target at ``t``: ``((p, v, a), previews)``, each a 3-tuple (``previews``
-    one per look-ahead time) of :func:`~uavjax.envs.quadrotor_references.evaluate` and
-    :func:`~uavjax.envs.quadrotor_references.preview_offsets`, sharing one sin/cos per axis."""
+    """Per-axis target scalars at ``t``, ``((p, v, a), previews)`` as :func:`qref.evaluate` and
+    :func:`qref.preview_offsets` give them, sharing one sin/cos per axis."""
     s, c = sincos(reference.rate * t + reference.phase)
     s, c = compute_once(s), compute_once(c)
     r, r1, r2, _, rho = qref.ramp_terms(reference.ramp, t)

@@ -1,7 +1,7 @@
-"""The paper's tracking task as a brax ``Env`` (SPEC §1–2).
+"""The paper's tracking task as a brax ``Env`` (docs/task.md §1–2).
 
-One environment instance is one vehicle; batch with ``jax.vmap`` or :class:`~uavjax.envs.wrappers.VectorEnv`.
-The configuration is a frozen dataclass that is static for ``jit``: changing it compiles a new program.
+One instance is one vehicle (batch with ``jax.vmap`` or :class:`~uavjax.envs.wrappers.VectorEnv`); the
+frozen config is static for ``jit``, so changing it compiles a new program.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from uavjax.validation import (PARAMETER_PAIRS, check_known_fields, checker, is_
                                parameter_pairs)
 
 OBSERVATION_SIZE = 15
-"""``[p, v, Θ, ω, p_ref]``: 3 numbers each (SPEC §2)."""
+"""``[p, v, Θ, ω, p_ref]``: 3 numbers each (docs/task.md §2)."""
 
 OBSERVATION_LAYOUT: dict[str, slice] = {
     "position": slice(0, 3),
@@ -40,52 +40,32 @@ _check = checker("EnvConfig")
 def compute_once(x: jax.Array) -> jax.Array:
     """``x`` itself (bit for bit where finite), computed into one buffer that all its consumers read.
 
-    XLA's CPU fusion copies chains of cheap elementwise operations into every consumer. In a rollout
-    loop that means each kernel of a step re-derives the state and the reference (a sin/cos
-    polynomial) from scratch, and with ``lax.scan(unroll=k)`` the chains of all k steps. A
-    floating-point division is an operation XLA never duplicates, so dividing by an exact 1 that it
-    cannot fold (``1 + 0·x`` is not simplified under IEEE semantics, since ``0·x`` is NaN for
-    infinite ``x``) evaluates ``x`` once. Exact for finite ``x``; the gradient is 1.
+    XLA's CPU fusion otherwise re-derives cheap elementwise chains in every consumer kernel; it never
+    duplicates a division, and ``1 + 0·x`` is not folded under IEEE semantics. The gradient is 1.
     """
     return x / (1 + 0 * x)
 
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-    """Everything that defines one tracking task. Validated at construction.
+    """Everything that defines one tracking task (docs/task.md §2, §5). Validated at construction.
 
     Attributes:
-      dt: step length in s (paper 0.1; Experiment 4 uses 0.05).
-      episode_steps: N, steps per episode (time limit; paper 200).
-      trajectory: name of a registered reference family (``uavjax.envs.references.REFERENCES``).
-      trajectory_params: overrides of that family's parameters, as a mapping or ``(name, value)`` pairs.
-      reward_scale: λ in ``r_t = -λ · mean_i |p_{t+1,i} - p_ref,i|`` (paper: in (0, 1); default 0.1).
-      action_noise_std: σ of the Gaussian added to the action before clipping (SPEC §5.3), drawn per
-        step and per element, in the action's units (m/s², rad/s²). 0 disables it.
-      integrator: ``"explicit"`` (the paper's equations) or ``"semi_implicit"`` (SPEC §1).
-      initial_state: ``"rest"`` (at rest at the origin, zero attitude) or ``"random_offset"``
-        (position uniform in ``±initial_position_range`` m per axis around the origin, velocity uniform
-        in ``±initial_velocity_range`` m/s, attitude and angular velocity zero).
-      initial_position_range: half-width of the random start position box, m.
-      initial_velocity_range: half-width of the random start velocity box, m/s.
-      reference_distribution: ``"none"`` (the reference is ``trajectory`` with ``trajectory_params``)
-        or ``"train"``: every ``reset`` draws the family and its parameters from the training
-        distribution of :mod:`uavjax.envs.reference_distribution` (held-out intervals left out); needs
-        ``trajectory="mixture"``.
+      dt, episode_steps: step length (s) and steps per episode N (a time limit).
+      trajectory, trajectory_params: a registered reference family and overrides of its parameters.
+      reward_scale: λ in ``r_t = -λ · mean_i |p_{t+1,i} - p_ref,i|``.
+      action_noise_std: σ of the Gaussian added per step and element to the action before clipping.
+      integrator: ``"explicit"`` (the paper's equations) or ``"semi_implicit"``.
+      initial_state: ``"rest"`` or ``"random_offset"`` (position uniform in ``±initial_position_range``
+        m and velocity in ``±initial_velocity_range`` m/s per axis; attitude and rates zero).
+      reference_distribution: ``"none"`` or ``"train"`` (with ``trajectory="mixture"``: every reset
+        draws family and parameters from :mod:`uavjax.envs.reference_distribution`).
 
-    Disturbances (all off by default; :mod:`uavjax.envs.disturbances` gives the order and the math):
-      observation_noise_std: std of the Gaussian added to the observation the agent sees, per step
-        and per element, in the observation's units (m, m/s, rad, rad/s, m): one number for all 15
-        elements or 15 numbers (``disturbances.state_noise_std`` builds them per group). State and
-        reward stay exact.
-      wind_acceleration: constant external acceleration ``(x, y, z)``, m/s², added to the linear
-        acceleration after the ±5 clip.
-      wind_gust_amplitude, wind_gust_frequency: gusts ``Σ_k A_k sin(2π f_k t + φ_ik)`` on each linear
-        axis i: amplitudes ``A_k`` (m/s²) and frequencies ``f_k`` (Hz), one per component; the phases
-        ``φ_ik`` are drawn per episode and axis from the episode key.
-      action_delay_steps: n; the executed action is the one commanded n steps earlier (zeros before).
-      action_gain: actuator gain ``g₀`` (one number or 6): executed = ``g ⊙`` commanded.
-      action_gain_range: r; the gain is drawn per episode and element as ``g₀ + U[-r, r]``.
+    Disturbances (off by default; :mod:`uavjax.envs.disturbances` gives the order and the math):
+    ``observation_noise_std`` (one std or 15, in the observation's units; state and reward exact),
+    ``wind_acceleration`` (m/s², after the ±5 clip), gusts ``Σ_k A_k sin(2π f_k t + φ_ik)`` from
+    ``wind_gust_amplitude``/``wind_gust_frequency`` (phases drawn per episode), ``action_delay_steps``
+    n (zeros before), ``action_gain`` ``g₀`` and ``action_gain_range`` r (``g₀ + U[-r, r]`` per episode).
     """
 
     dt: float = 0.1
@@ -149,8 +129,7 @@ class EnvConfig:
 
     def evaluation_config(self) -> "EnvConfig":
         """The deterministic evaluation task of this training task: from rest, every disturbance
-        off, and a fixed reference (``reference_distribution="none"``: ``trajectory`` with
-        ``trajectory_params``; for the ``mixture`` family its defaults are the paper's spiral)."""
+        off, the fixed reference ``trajectory`` with ``trajectory_params``."""
         return self.without_disturbances().replace(initial_state="rest", reference_distribution="none")
 
     @property
@@ -172,8 +151,8 @@ class EnvConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "EnvConfig":
-        """The config of a :meth:`to_dict` output: a field it lacks (written before the field
-        existed) takes its default; an unknown field or a bad value is a ``ConfigError`` naming it."""
+        """The config of a :meth:`to_dict` output; a missing field takes its default, an unknown
+        field or a bad value is a ``ConfigError`` naming it."""
         if not isinstance(d, Mapping):
             raise ConfigError(f"an EnvConfig dict is expected, got {type(d).__name__}")
         check_known_fields("EnvConfig", cls, d)
@@ -193,22 +172,12 @@ DISTURBANCE_FIELDS: tuple[str, ...] = (
 class UAVTrackingEnv(Env):
     """Trajectory tracking with the paper's UAV model, in brax's ``Env`` API.
 
-    * ``state.pipeline_state`` is the :class:`UAVState`.
-    * ``state.obs`` at step t is ``[p_t, v_t, Θ_t, ω_t, p_ref(t·dt)]`` (15 numbers).
-    * ``state.reward`` after step t → t+1 is ``-λ · mean_i |p_{t+1,i} - p_ref,i((t+1)·dt)|``.
-    * ``state.done`` is 1.0 after ``episode_steps`` steps; that is a time limit, so
-      ``info["truncation"]`` is 1.0 as well (bootstrap through it).
-    * ``state.info`` holds ``target_position`` and ``target_velocity`` (of the step shown in ``obs``),
-      ``step`` (int32 index t), ``rng`` (the key of the action noise), ``truncation``,
-      ``nonfinite_action`` and ``reference_params`` (the reference's parameters as float32 scalars,
-      so that a wrapper may draw them per episode); with a disturbance that keeps per-episode
-      state, ``disturbance`` (see :mod:`uavjax.envs.disturbances`: ``past_actions``, ``action_gain``,
-      ``gust_phase``).
-    * ``state.metrics`` holds the scalar ``position_error`` (the mean |e_p| of the last step).
-
-    Non-finite actions: an action element that is NaN or ±inf is replaced by 0 before use, so the state
-    stays finite; ``info["nonfinite_action"]`` is 1.0 for that step (0.0 otherwise) so that a trainer
-    can stop and report it.
+    ``obs`` at step t is ``[p_t, v_t, Θ_t, ω_t, p_ref(t·dt)]``; the reward of step t → t+1 is
+    ``-λ · mean_i |p_{t+1,i} - p_ref,i((t+1)·dt)|``; ``done`` is 1.0 after ``episode_steps`` steps, a
+    time limit (``info["truncation"]`` too: bootstrap through it). ``info`` holds ``target_position``,
+    ``target_velocity``, ``step``, ``rng``, ``reference_params`` (float32, so a wrapper may draw them),
+    ``disturbance`` (episode state, if any) and ``nonfinite_action``: 1.0 where a NaN/inf action element
+    was replaced by 0 (the state stays finite) so that a trainer can stop and report it.
     """
 
     def __init__(self, config: EnvConfig | None = None, **overrides: Any):
@@ -216,7 +185,6 @@ class UAVTrackingEnv(Env):
         self.config = config.replace(**overrides) if overrides else config
         self.reference = get_reference(self.config.trajectory)
 
-    # -- brax Env API -----------------------------------------------------------------------------
     @property
     def observation_size(self) -> int:
         return OBSERVATION_SIZE
@@ -304,12 +272,10 @@ class UAVTrackingEnv(Env):
         next_step = state.info["step"] + 1
         ref = self.reference.fn(next_step.astype(jnp.float32) * self.config.dt,
                                 **state.info["reference_params"])
-        # The new state and target position each into one buffer (see compute_once): without this
-        # a rollout at batch 16384 ran 1.5x slower, every kernel re-deriving them.
+        # Each into one buffer (see compute_once): otherwise every kernel of the step re-derives them.
         physical = jax.tree.map(compute_once, physical)
         ref = ref._replace(position=compute_once(ref.position))
-        # The mean of the three |e_i| written out: jnp.mean would be a reduction, which XLA's CPU
-        # backend runs as a separate library kernel costing about a third of the whole step.
+        # Written out: jnp.mean is a reduction, which XLA's CPU backend runs as a separate, slow kernel.
         abs_error = jnp.abs(physical.position - ref.position)
         error = (abs_error[0] + abs_error[1] + abs_error[2]) / 3
         done = (next_step >= self.config.episode_steps).astype(jnp.float32)
@@ -336,7 +302,6 @@ class UAVTrackingEnv(Env):
             info=info,
         )
 
-    # -- pieces -------------------------------------------------------------------------------------
     def initial_state(self, rng: jax.Array) -> UAVState:
         """Draw a start from the configured distribution (deterministic for ``"rest"``)."""
         if self.config.initial_state == "rest":
