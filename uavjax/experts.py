@@ -1,20 +1,10 @@
 """Expert demonstrations for behaviour cloning (paper Algorithm 1, Phase 1).
 
-An :class:`ExpertDataset` keeps whole episodes (``observations [M, N, obs]``, ``actions [M, N, A]``;
-the paper's task: obs 15, A 6)
-rather than windows, so one dataset serves any window length k; windows are cut at sampling time with
-the same rule as the replay buffer (SPEC §2: before the episode's start the first observation repeats).
-
-Demonstrations are collected DAgger-style: the executed action is the expert's plus Gaussian noise
-(so the data cover the states a slightly wrong student will visit), and the label is the expert's own
-clean action in the state actually reached.
-
-:func:`build` is the one way datasets are made here (the sweep, the studies, ``experiments.train``,
-the benchmarks): any number of experts (a saved or in-memory :class:`~uavjax.policy.Policy`,
-:func:`from_policy`; the PD controller, :func:`pd_expert`), each from rest and from random starts in
-equal shares, block ``i`` of (expert, start) keyed ``PRNGKey(1000 · seed + i)``.
-:func:`load_or_build` reuses a saved dataset whose metadata matches the wanted settings
-(:func:`metadata_matches`, the one match rule) and builds and saves it otherwise.
+An :class:`ExpertDataset` keeps whole episodes (``observations [M, N, obs]``, ``actions [M, N, A]``), so
+one dataset serves any window length k; windows are cut at sampling time by the replay buffer's rule
+(docs/task.md §2). Collection is DAgger-style: the executed action is the expert's plus Gaussian noise
+(covering the states a slightly wrong student visits), labelled with the expert's clean action.
+:func:`build` makes every dataset; :func:`load_or_build` reuses a saved one whose metadata matches.
 """
 from __future__ import annotations
 
@@ -72,12 +62,8 @@ def sample_demonstrations(dataset: ExpertDataset, key: jax.Array, batch_size: in
 
 def collect(env, init, apply, key: jax.Array, num_episodes: int,
             execution_noise_std: float = 0.0, metadata: dict | None = None) -> ExpertDataset:
-    """Roll out the expert ``(init, apply)`` for ``num_episodes`` episodes from ``env.reset``.
-
-    Labels are the expert's clean actions; the executed actions carry extra Gaussian noise of std
-    ``execution_noise_std`` (action units: m/s² on the paper's task), clipped to the task's action
-    bound, on top of whatever noise the env itself adds.
-    """
+    """Roll out the expert ``(init, apply)`` for ``num_episodes`` episodes from ``env.reset``, labelled
+    with its clean actions and executed with extra noise ``execution_noise_std``, clipped to the bound."""
     bound = task_of(env.config).action_bound
 
     def episode(key):
@@ -105,12 +91,10 @@ def collect(env, init, apply, key: jax.Array, num_episodes: int,
 
 def relabel(env, expert: "Expert", student: "Expert", key: jax.Array, num_episodes: int,
             expert_share: float = 0.5, execution_noise_std: float = 0.0) -> tuple[ExpertDataset, np.ndarray]:
-    """DAgger episodes (Ross et al. 2011): at each step the executed action is the expert's with
-    probability ``expert_share`` and the student's otherwise (plus Gaussian noise of std
-    ``execution_noise_std``, clipped to the task's bound); every visited state is labelled with the
-    expert's clean action, its own state (e.g. Lee's integrators) following the visited observations.
-    Returns the dataset and a ``[num_episodes]`` bool array, True where the episode terminated early
-    (a crash: its later rows repeat the crash state, which a caller will usually drop)."""
+    """DAgger episodes (Ross et al. 2011): the executed action is the expert's with probability
+    ``expert_share``, else the student's (plus noise, clipped); every visited state is labelled with the
+    expert's clean action. Returns the dataset and ``[num_episodes]`` bool, True where the episode
+    crashed (its later rows repeat the crash state)."""
     bound = task_of(env.config).action_bound
     _, e_init, e_apply = expert
     _, s_init, s_apply = student
@@ -143,11 +127,9 @@ def relabel(env, expert: "Expert", student: "Expert", key: jax.Array, num_episod
     return ExpertDataset(observations=obs, actions=labels, metadata=meta), np.asarray(crashed)
 
 
-# -- files ----------------------------------------------------------------------------------------
 def save(dataset: ExpertDataset, path: str | os.PathLike) -> None:
-    """Write ``path`` (a ``.npz`` of plain arrays, no pickle) with the metadata and a SHA-256 of the
-    arrays inside, so that :func:`load` can refuse a damaged file. Written to a temporary name and
-    renamed, so a crash never leaves a half-written dataset under ``path``."""
+    """Write ``path`` (an ``.npz`` of plain arrays, no pickle) with the metadata and a SHA-256 of the
+    arrays, atomically (temporary name, then rename)."""
     obs = np.asarray(dataset.observations, np.float32)
     actions = np.asarray(dataset.actions, np.float32)
     meta = {"format_version": FORMAT_VERSION, "sha256": _digest(obs, actions), **dataset.metadata}
@@ -156,9 +138,8 @@ def save(dataset: ExpertDataset, path: str | os.PathLike) -> None:
 
 
 def load(path: str | os.PathLike) -> ExpertDataset:
-    """Read a dataset written by :func:`save`; a missing file is a ``FileNotFoundError``; a truncated,
-    altered or foreign file (not an ``.npz`` of :func:`save`, pickled objects, wrong shapes, non-finite
-    values) is a ``ValueError`` naming the problem, and nothing of it is returned."""
+    """Read a dataset of :func:`save`; a missing file is a ``FileNotFoundError``, a damaged or foreign
+    one (pickles, wrong shapes, non-finite values, checksum) a ``ValueError`` naming the problem."""
     path = os.fspath(path)
     try:
         with np.load(path, allow_pickle=False) as f:
@@ -197,7 +178,6 @@ def placeholder(observation_size: int = 15, action_size: int = 6) -> ExpertDatas
 
 
 
-# -- building ---------------------------------------------------------------------------------------
 Expert = tuple[str, Callable, Callable]
 """``(name, init, apply)``: an expert in the functional policy form of :mod:`uavjax.evaluation`."""
 
@@ -219,6 +199,7 @@ CONTROLLER_EXPERTS: dict[str, str] = {
     "pd_linear": "the plain linear PD",
     "pd_weak": "the weak PD (velocity feedforward only, kp 6, kd 4)",
 }
+"""The classical controllers that may be cloned (:func:`controller_expert`), with a phrase for reports."""
 QUADROTOR_EXPERTS: dict[str, str] = {
     "lee": "Lee's geometric controller with the re-tuned gains, reading only the observation",
     "lee_firmware": "Lee's geometric controller with the Crazyflie firmware's gains, reading only the observation",
@@ -229,9 +210,6 @@ QUADROTOR_EXPERTS: dict[str, str] = {
 def experts_for(env_config) -> dict[str, str]:
     """The controller experts of ``env_config``'s task, name → phrase."""
     return QUADROTOR_EXPERTS if task_of(env_config).name == "quadrotor" else CONTROLLER_EXPERTS
-"""The classical controllers that may be cloned, by name (:func:`controller_expert`), with a phrase
-for reports. Their scores on the spiral at dt 0.1 from rest: 0.0398, 0.0417, 0.0699 (the
-optimal-control limit: 0.0387)."""
 
 
 def controller_expert(name: str, env_config) -> Expert:
@@ -255,22 +233,19 @@ def controller_expert(name: str, env_config) -> Expert:
 
 
 def from_policy(policy, name: str | None = None) -> Expert:
-    """A trained policy (a :class:`~uavjax.policy.Policy`, e.g. from :func:`uavjax.load_policy`) as
-    an expert."""
+    """A trained :class:`~uavjax.policy.Policy` (e.g. from :func:`uavjax.load_policy`) as an expert."""
     return (name or str(policy.path or policy.config.algorithm), *policy.functional())
 
 
 def episode_counts(num_episodes: int, num_sources: int) -> list[int]:
-    """Episodes per block (source, start) of :func:`build`, sources outer, :data:`STARTS` inner: as
-    even as possible, the first blocks taking the remainder. (With several noise levels each
-    (source, level) pair counts as one source here.)"""
+    """Episodes per block (source, start) of :func:`build`, sources outer, :data:`STARTS` inner, as
+    even as possible (the first blocks take the remainder; a (source, noise level) pair is one source)."""
     blocks = num_sources * len(STARTS)
     return [num_episodes // blocks + (1 if i < num_episodes % blocks else 0) for i in range(blocks)]
 
 
 def noise_levels(execution_noise_std: float | Sequence[float]) -> tuple[float, ...]:
-    """The execution-noise stds of :func:`build` as a tuple (one number: one level); each must be a
-    finite number >= 0, and there must be at least one."""
+    """The execution-noise stds of :func:`build` as a non-empty tuple of finite numbers >= 0."""
     try:
         levels = tuple(float(x) for x in np.atleast_1d(np.asarray(execution_noise_std, dtype=float)))
     except (TypeError, ValueError):
@@ -306,20 +281,14 @@ def build(env_config, sources: Sequence[Expert], num_episodes: int, *,
           execution_noise_std: float | Sequence[float] | None = None, seed: int = 0,
           description: str | None = None,
           metadata: Mapping[str, Any] | None = None) -> ExpertDataset:
-    """``num_episodes`` DAgger-style episodes of the ``sources`` on the task ``env_config`` (its own
-    action noise off: the execution noise takes its place).
+    """``num_episodes`` DAgger-style episodes of the ``sources`` on the task of ``env_config`` (its own
+    action noise off), split evenly over the blocks (source, noise level, start of the task's
+    ``expert_starts``); block ``i`` is collected from ``PRNGKey(1000 · seed + i)``.
 
-    ``env_config`` is any task's (:mod:`uavjax.envs.tasks`); its :attr:`~uavjax.envs.tasks.Task.
-    expert_starts` take the place of :data:`STARTS` (the paper's) and ``execution_noise_std`` not
-    given is its ``expert_noise`` (0.5 m/s² on the paper's task). A sequence of stds collects at
-    each level in equal shares: low noise keeps the data on the expert's own path, high noise shows
-    the expert's answer to the states a student's errors lead to (DART, Laskey et al. 2017).
-    The episodes are split as evenly as possible over the blocks (source, level, start) for every
-    source, noise level and start of :data:`STARTS` (the first blocks take the remainder); block
-    ``i`` is collected with :func:`collect` from ``PRNGKey(1000 · seed + i)``. ``description`` names
-    the sources in the metadata's description (default: their names). The metadata holds ``metadata``, the
-    ``description``, the collection ``env``, ``num_episodes``, ``execution_noise_std`` and ``starts``
-    (episodes per start).
+    ``execution_noise_std`` defaults to the task's ``expert_noise``; several levels are collected in
+    equal shares (low noise stays on the expert's path, high noise shows its answer to a student's
+    errors: DART, Laskey et al. 2017). The metadata holds ``metadata``, the description, the
+    collection ``env``, ``num_episodes``, ``execution_noise_std`` and ``starts`` (episodes per start).
     """
     if not sources:
         raise ValueError("build needs at least one expert")
