@@ -1,15 +1,8 @@
-"""Actor and critic networks (flax linen).
+"""Actor and critic networks (flax linen) over a window ``(..., k, obs)`` of observations, oldest first.
 
-Every network reads a *window* of the last ``k`` observations, shape ``(..., k, 15)``, oldest first
-(an MLP agent simply has ``k = 1``). A fixed, documented feature map turns each frame into numbers of
-order one; it is a linear re-parameterisation of the observation (plus the target's frame-to-frame
-displacement), so it adds no information the window does not hold, it only saves the network from
-learning to subtract two large numbers.
-
-The target's frame-to-frame displacement is divided by the sample time ``dt`` the network runs at
-(an attribute of every module), so that it reads as a velocity in m/s at any ``dt``: a controller
-knows its own sample time, and this is what lets a policy trained at dt 0.1 run at dt 0.05
-(Experiment 4) without its inputs changing meaning. At the training ``dt`` it is a constant scale.
+A fixed feature map (:func:`frame_features`) re-parameterises each frame to order-one numbers, adding
+the target's displacement divided by the network's ``dt`` so that it reads as a velocity at any sample
+time (a policy trained at dt 0.1 runs at dt 0.05 with inputs of unchanged meaning).
 """
 from __future__ import annotations
 
@@ -38,16 +31,14 @@ _OBS = OBSERVATION_LAYOUT
 _VEHICLE = slice(_OBS["velocity"].start, _OBS["angular_velocity"].stop)
 _TARGET_PART = slice(FRAME_FEATURE_LAYOUT["target_position"].start, FRAME_FEATURE_LAYOUT["target_velocity"].stop)
 
-# Typical magnitudes on the paper's task (m, m/s, rad, rad/s, m, m/s); dividing by them keeps
-# every input near unit scale, which matters for a tanh actor initialised near zero. (A NumPy
-# constant: importing the module must not start jax's backends, see uavjax.processes.join_cluster.)
+# Typical magnitudes (m, m/s, rad, rad/s, m, m/s): unit-scale inputs for a tanh actor started near
+# zero. NumPy, so that importing the module does not start jax's backends (processes.join_cluster).
 _SCALE = np.array([1.0] * 3 + [1.0] * 3 + [1.0] * 3 + [5.0] * 3 + [3.0] * 3 + [1.0] * 3, np.float32)
 
 
 def input_features(window: jax.Array, dt: float, input_scale: tuple[float, ...] | None) -> jax.Array:
-    """The actor's per-frame features: the paper's :func:`frame_features` (``input_scale`` None), or
-    for another task the leading ``len(input_scale)`` numbers of each frame (the actor's part of the
-    observation) divided element-wise by ``input_scale`` (:attr:`uavjax.envs.tasks.Task.input_scale`)."""
+    """The actor's per-frame features: :func:`frame_features` (``input_scale`` None), else the leading
+    ``len(input_scale)`` numbers of each frame divided by ``input_scale`` (:attr:`Task.input_scale`)."""
     if input_scale is None:
         return frame_features(window, dt)
     n = len(input_scale)
@@ -57,11 +48,8 @@ def input_features(window: jax.Array, dt: float, input_scale: tuple[float, ...] 
 
 
 def frame_features(window: jax.Array, dt: float) -> jax.Array:
-    """``(..., k, 15) -> (..., k, 18)``: per frame ``[p - p_ref, v, Θ, ω, p_ref, Δp_ref/dt]`` scaled.
-
-    ``Δp_ref`` is the target's displacement since the previous frame of the window (zero for the
-    first frame): the only way the target's velocity enters, as the observation does not hold it.
-    """
+    """``(..., k, 15) -> (..., k, 18)``: per frame ``[p - p_ref, v, Θ, ω, p_ref, Δp_ref/dt]`` scaled;
+    ``Δp_ref`` is the displacement since the window's previous frame (0 for the first)."""
     if window.ndim < 2 or window.shape[-1] != 15:
         raise ValueError(f"window must have shape (..., k, 15), got {window.shape}")
     p, rest, target = window[..., _OBS["position"]], window[..., _VEHICLE], window[..., _OBS["target_position"]]
@@ -86,14 +74,11 @@ class MLP(nn.Module):
 
 
 class VelocityFeedback(nn.Module):
-    """A learnable linear feedback of the vehicle's velocity into the linear-acceleration actions'
-    pre-activations, ``(..., 3) -> (..., action_size)``, started as a light damper: its kernel is
-    ``-(damping / bound)·I``, so the actor's ``bound·tanh(·)`` begins at ``a_lin ≈ -damping·v``.
+    """Learnable linear velocity feedback into the linear-acceleration pre-activations, started as a
+    damper ``-(damping / bound)·I`` so that ``bound·tanh(·)`` begins at ``a_lin ≈ -damping·v``.
 
-    Why: a zero-initialised actor learns the position gain before any damping, and a double
-    integrator under a small undamped gain swings out past a spiral it starts inside (the early
-    excursion of docs/learning.md). With the damper in place first, a vehicle at rest stays at rest
-    (the zero-action policy's figure) and every gain the actor then learns is a damped one."""
+    A zero-initialised actor learns the position gain before any damping and swings out past the
+    spiral; with the damper first, a vehicle at rest stays at rest and every gain learnt is damped."""
 
     damping: float
     action_size: int
@@ -115,10 +100,8 @@ def _velocity(features: jax.Array) -> jax.Array:
 
 
 class MLPActor(nn.Module):
-    """``π(window) = bound·tanh(MLP(features of the newest frame))``; ignores older frames.
-
-    ``action_size``/``action_bound``/``input_scale``: the task's (:class:`uavjax.envs.tasks.Task`;
-    the defaults are the paper's 6 actions in ±5 and its frame features)."""
+    """``π(window) = bound·tanh(MLP(features of the newest frame))``; task fields as in
+    :class:`uavjax.envs.tasks.Task` (defaults: the paper's 6 actions in ±5)."""
 
     hidden: Sequence[int] = (64, 64)
     last_layer_scale: float = 0.01
@@ -142,24 +125,13 @@ class MLPActor(nn.Module):
         return self.action_bound * jnp.tanh(pre)
 
 
-# -- the LSTM ---------------------------------------------------------------------------------------
-# The equations are flax's ``nn.OptimizedLSTMCell`` (gate order i, f, g, o; zero initial state):
+# -- the LSTM: flax's ``nn.OptimizedLSTMCell`` (gate order i, f, g, o; zero initial state) --------
 #     i = σ(W_ii x + W_hi h + b_hi)    f = σ(W_if x + W_hf h + b_hf)
 #     g = tanh(W_ig x + W_hg h + b_hg) o = σ(W_io x + W_ho h + b_ho)
 #     c' = f ⊙ c + i ⊙ g               h' = o ⊙ tanh(c')
-# and the parameters are stored exactly as ``nn.RNN(nn.OptimizedLSTMCell(H))`` stores them
-# (``rnn/cell/{ii,if,ig,io}/kernel``, ``rnn/cell/{hi,hf,hg,ho}/{kernel,bias}``, same initialisers and
-# RNG paths), so policies and checkpoints saved with that module load and act unchanged.
-# What differs is the program. ``nn.RNN`` is a ``lax.scan``: a while loop of small kernels per frame
-# (two matmuls, the gates, dynamic slices, carry copies) whose gradient is a second loop that stacks
-# every step's residuals. k is static and small, so here the loop is unrolled in Python: per frame one
-# input matmul and one fused 4-gate ``(N, H) × (H, 4H)`` matmul (none for the first frame, where
-# h = c = 0), and XLA fuses each step's element-wise work. On the 2-core CPU (one core, batch 256,
-# k = 8, H = 32) that takes a BC step from 1.85 to 1.45 ms; what remains is arithmetic: ≈ 66 MFLOP per
-# BC step with the head, 8× the 64-64 MLP actor's, run at ~0.8× the MLP's FLOP rate.
-# Projecting all k frames in one ``(N·k, d) × (d, 4H)`` matmul is no faster forward and slower
-# backward: XLA CPU then takes the kernel gradient from a transposed copy of the stacked gate
-# gradients. Hand-written backward passes (``jax.custom_vjp``) were slower than autodiff of this loop.
+# Parameters are stored as ``nn.RNN(nn.OptimizedLSTMCell(H))`` stores them, so saved policies load
+# unchanged; the loop over the small static k is unrolled in Python with one fused 4-gate matmul per
+# frame, faster on CPU than nn.RNN's lax.scan (a loop of small kernels, and a second one backward).
 
 
 class _GateKernel(nn.Module):
@@ -227,9 +199,8 @@ class LSTMEncoder(nn.Module):
 
 
 class LSTMActor(nn.Module):
-    """The paper's LSTM actor: an LSTM over the window's frames, its last hidden state ``h_t`` into an
-    MLP head, ``bound·tanh`` out. :meth:`encode` gives ``h_t`` (the paper's critic input). The task
-    fields are those of :class:`MLPActor`."""
+    """The paper's LSTM actor: the LSTM's last hidden state ``h_t`` and the newest frame into an MLP
+    head, ``bound·tanh`` out; :meth:`encode` gives ``h_t``. Task fields as in :class:`MLPActor`."""
 
     lstm_size: int = 32
     hidden: Sequence[int] = (64,)
@@ -279,17 +250,11 @@ class Critic(nn.Module):
 
 def window_inputs(window: jax.Array, dt: float, input_scale: tuple[float, ...] | None = None,
                   history: str = "full") -> jax.Array:
-    """The critic's own encoding of a window, flattened. ``history`` ``full``: all frames' features
-    (:func:`input_features`, and with an ``input_scale`` also the numbers after the actor's part: the
-    critic's privileged extras). ``target`` (the paper's frames only): the newest frame's
-    :func:`frame_features`, then for each older frame ``τ`` (oldest first) only the target's part,
-    ``[(p_t - p_ref,τ), p_ref,τ, Δp_ref,τ/dt]`` scaled as there (``p_t`` the vehicle's position
-    now): ``18 + 9(k - 1)`` numbers, the same 18 for ``k = 1``.
-
-    Why ``target``: the older frames' vehicle state tells the previous action (``(v_t - v_{t-1})/dt``
-    exactly, in these dynamics), which the behaviour policy's next action is correlated with; a
-    critic that reads it gave TD3-LSTM an early excursion the critic without it does not have
-    (docs/learning.md). The state is Markov in the newest frame, so nothing needed is dropped."""
+    """The critic's flattened encoding of a window. ``history="full"``: every frame's features (plus,
+    with ``input_scale``, the privileged numbers after the actor's part). ``"target"`` (paper frames):
+    the newest frame's features, then per older frame only ``[p_t - p_ref,τ, p_ref,τ, Δp_ref,τ/dt]``
+    (``18 + 9(k - 1)`` numbers): older vehicle states reveal the previous action, which correlates with
+    the behaviour's next one, and the state is Markov in the newest frame anyway."""
     if history == "target":
         if input_scale is not None:
             raise ValueError("window_inputs: history 'target' needs the paper's frames (input_scale None)")
