@@ -25,67 +25,35 @@ def _number(value: Any) -> bool:
 
 @dataclasses.dataclass(frozen=True)
 class QuadrotorConfig:
-    """Everything that defines one quadrotor tracking task. Validated at construction; static under
-    ``jit`` (a changed field compiles a new program).
+    """Everything that defines one quadrotor tracking task; validated, static under ``jit``.
 
-    Time and episode:
-      dt: policy step, s (default 0.01: 100 Hz).
-      substeps: RK4 steps per policy step (default 1; ``docs/quadrotor.md`` measures the error).
-      episode_steps: N, steps per episode (time limit; a truncation). Default 1000 (10 s).
+    Time: ``dt`` policy step (s), ``substeps`` RK4 steps per policy step, ``episode_steps`` (a time
+    limit). Reference (:mod:`uavjax.envs.quadrotor_references`): ``trajectory`` and its
+    ``trajectory_params``, or ``reference_distribution="train"`` (drawn per reset from
+    ``training_families``); ``preview_steps`` are the observation's look-ahead times in steps.
 
-    Reference (:mod:`uavjax.envs.quadrotor_references`):
-      trajectory: family name (``hover``, ``circle``, ``helix``, ``figure8``).
-      trajectory_params: overrides of that family's parameters (mapping or ``(name, value)`` pairs).
-      reference_distribution: ``"none"`` (the reference above) or ``"train"`` (family and parameters
-        drawn at every reset from ``TRAINING_DISTRIBUTION``; ``trajectory`` is then ignored).
-      training_families: the families ``"train"`` draws from, uniformly (default: all four).
-      preview_steps: look-ahead times of the observation's reference offsets, in steps (≥ 1).
+    Vehicle: the nominal values the controllers are given (``mass`` kg, ``inertia`` kg m², ``arm`` m,
+    ``max_thrust`` N per motor, ``torque_ratio`` κ m, ``motor_time_constant`` τ_m s, ``gravity``); the
+    ``*_spread`` fields s ∈ [0, 1) draw each episode's vehicle as ``nominal·(1 + U[-s, s])`` (each axis
+    and motor apart). Force (world frame, N): ``external_force`` plus an Ornstein–Uhlenbeck force per
+    axis, ``d' = ρ d + σ √(1 - ρ²) ε``, ``ρ = exp(-dt / force_noise_correlation_time)``, σ
+    ``force_noise_std``, started from a stationary draw.
 
-    Vehicle, nominal values (Crazyflie 2.x; sources in :mod:`uavjax.envs.quadrotor_dynamics`). The
-    controllers are given these; the simulated vehicle draws its own around them:
-      mass (kg), inertia (3 numbers, kg m²), arm (m), max_thrust (N per motor), torque_ratio κ (m),
-      motor_time_constant τ_m (s), gravity (m/s²).
+    ``initial_state``: ``"reference"`` (on it at t = 0, with the attitude and rates its acceleration
+    and jerk need), ``"rest"`` (hovering level at its t = 0 position: the transient where saturation
+    and motor lag matter most) or ``"random"`` (``"reference"`` perturbed by uniform draws of the
+    ``initial_*_range`` half-widths; the tilt as a body-frame rotation vector).
 
-    Randomisation, per episode (relative half-widths s ∈ [0, 1): value = nominal·(1 + U[-s, s])):
-      mass_spread; inertia_spread (each axis drawn apart); max_thrust_spread (each motor drawn
-      apart); motor_time_constant_spread.
+    Cost (``reward = -cost``, on the post-step state and target)::
 
-    External force on the body (world frame, N):
-      external_force: constant ``(x, y, z)``.
-      force_noise_std: stationary std σ of an Ornstein–Uhlenbeck force per axis, drawn per step:
-        ``d' = ρ d + σ √(1 - ρ²) ε``, ``ρ = exp(-dt / force_noise_correlation_time)`` (0 s: white
-        noise, ρ = 0); the episode starts from a stationary draw. 0 switches it off.
-      force_noise_correlation_time: s, ≥ 0.
+        position_weight·|e_p|² + velocity_weight·|e_v|² + attitude_weight·(1 - b₃·b̂₃,ref)
+        + yaw_weight·(1 - cos ψ) + action_rate_weight·|u_t - u_{t-1}|²
 
-    Start (``initial_state``):
-      ``"reference"``: on the reference at t = 0: its position and velocity, the attitude and body
-        rates that its acceleration and jerk require (yaw 0, Lee's construction), motors at the
-        thrust that acceleration needs for the vehicle's own mass.
-      ``"rest"``: hovering at rest at the reference's position at t = 0 (level, motors at the
-        vehicle's own hover thrust): the reference's speed must first be caught up, the transient
-        where saturation and motor lag matter most.
-      ``"random"``: the ``"reference"`` state perturbed by uniform draws of half-width
-        initial_position_range (m, per axis), initial_velocity_range (m/s), initial_tilt_range (rad,
-        per component of a rotation vector applied in the body frame) and initial_rate_range (rad/s).
-
-    Cost of a step (``reward = -cost``; position error first), on the post-step state and target:
-      ``position_weight·|e_p|² + velocity_weight·|e_v|² + attitude_weight·(1 - b₃·b̂₃,ref)``
-      ``+ yaw_weight·(1 - cos ψ) + action_rate_weight·|u_t - u_{t-1}|²``, where ``b̂₃,ref`` is the
-      thrust direction the reference's acceleration needs, ``ψ`` the yaw (z-y-x) angle, ``u`` the
-      normalised motor commands. A termination adds ``-termination_penalty``.
-
-    Ends:
-      max_position_error: the episode terminates when ``|e_p|`` exceeds it (m).
-      ground_height: ... or when the vehicle's z falls below it (m).
-
-    Observation:
-      privileged_observation: append the critic's extras (true motor thrusts, the drawn parameters,
-        the external force; ``PRIVILEGED_LAYOUT``) to the observation. An actor reads the first
-        ``ACTOR_OBSERVATION_SIZE`` numbers only.
-      integral_observation: append the integral of the position error, ``dt·Σ_{s<t} e_p(s)`` over
-        the episode's observations so far (m s; 0 at reset), to the actor's observation: exactly
-        the integral Lee's controller keeps in its own state, so that a policy reading the
-        observation can hold a mass or thrust error out as Lee's integral term does.
+    ``b̂₃,ref`` is the thrust direction the reference's acceleration needs; a termination
+    (``|e_p| > max_position_error`` or z below ``ground_height``) adds ``-termination_penalty``.
+    ``privileged_observation`` appends the critic's extras; ``integral_observation`` appends
+    ``dt·Σ_{s<t} e_p(s)``, the integral Lee's controller keeps, so that a policy can hold out a
+    mass or thrust error the same way.
     """
 
     dt: float = 0.01
@@ -198,7 +166,6 @@ class QuadrotorConfig:
         _check(self.max_thrust > hover_thrust, "max_thrust", self.max_thrust,
                f"> the hover thrust m g / 4 = {hover_thrust:.4g} N (else the vehicle cannot fly)")
 
-    # -- derived ------------------------------------------------------------------------------------------
     def nominal_params(self) -> qd.QuadParams:
         """The nominal :class:`QuadParams` (what the controllers are given)."""
         return qd.QuadParams.create(mass=self.mass, inertia=self.inertia, max_thrust=self.max_thrust,
@@ -247,9 +214,8 @@ class QuadrotorConfig:
         return dataclasses.replace(self, **overrides)
 
     def evaluation_config(self) -> "QuadrotorConfig":
-        """The deterministic evaluation task of this training task: the nominal vehicle without
-        external force, on the fixed reference ``trajectory``/``trajectory_params``
-        (``reference_distribution="none"``), started on it (``initial_state="reference"``)."""
+        """The deterministic evaluation task: the nominal vehicle without external force, started
+        on the fixed reference ``trajectory``/``trajectory_params``."""
         return self.nominal().replace(reference_distribution="none", initial_state="reference")
 
     def to_dict(self) -> dict:
@@ -260,8 +226,8 @@ class QuadrotorConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "QuadrotorConfig":
-        """The config of a :meth:`to_dict` output (a missing field takes its default; an unknown
-        field or a bad value is a ``ConfigError`` naming it)."""
+        """The config of a :meth:`to_dict` output; a missing field takes its default, an unknown
+        field or a bad value is a ``ConfigError`` naming it."""
         if not isinstance(d, Mapping):
             raise ConfigError(f"a QuadrotorConfig dict is expected, got {type(d).__name__}")
         _check_fields(d)
