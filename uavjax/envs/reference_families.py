@@ -1,10 +1,7 @@
-"""More reference families (SPEC §3): circle, helix, figure-8, waypoints, random smooth curves.
+"""More reference families (docs/task.md §3): circle, helix, figure-8, waypoints, random smooth curves.
 
-Every family is a pure jnp function ``fn(t, **params) -> Reference`` of a scalar or array time ``t``
-(s; result ``t.shape + (3,)``) whose parameters are float scalars that may be traced (so a wrapper
-can draw them per episode inside a compiled program); velocity and acceleration are analytic.
-Registered on import of :mod:`uavjax.envs` under the names below; see each docstring for the
-parameters (units: m, s, rad, rad/s), where the curve starts, and its speed/acceleration bounds.
+Each is a pure ``fn(t, **params) -> Reference`` (``t`` in s, result ``t.shape + (3,)``; m, s, rad) with
+analytic derivatives; parameters may be traced, so a wrapper can draw them per episode.
 """
 from __future__ import annotations
 
@@ -16,9 +13,6 @@ import numpy as np
 from uavjax.envs.references import Reference, register_reference, sincos, stack
 
 
-# ---------------------------------------------------------------------------------------------
-# circle and helix
-# ---------------------------------------------------------------------------------------------
 def _helix(t, radius, rate, climb, phase, center_x, center_y, height):
     s, c = sincos(rate * t + phase)
     zero = jnp.zeros_like(t)
@@ -32,37 +26,23 @@ def _helix(t, radius, rate, climb, phase, center_x, center_y, height):
 @register_reference("circle", radius=2.0, rate=0.5, phase=0.0, center_x=0.0, center_y=0.0,
                     height=1.0)
 def circle(t, radius, rate, phase, center_x, center_y, height):
-    """Horizontal circle ``(cx + R cos(ωt + φ), cy + R sin(ωt + φ), h)``.
-
-    Starts at ``(cx + R cos φ, cy + R sin φ, h)`` (default ``(2, 0, 1)``) with velocity
-    ``R ω (-sin φ, cos φ, 0)``. Speed ``|R ω|`` (default 1 m/s), acceleration ``R ω²`` (0.5 m/s²).
-    """
+    """Horizontal circle ``(cx + R cos(ωt + φ), cy + R sin(ωt + φ), h)``: speed ``|R ω|``,
+    acceleration ``R ω²``."""
     return _helix(t, radius, rate, 0.0, phase, center_x, center_y, height)
 
 
 @register_reference("helix", radius=2.0, rate=0.5, climb=0.2, phase=0.0, center_x=0.0,
                     center_y=0.0, height=0.0)
 def helix(t, radius, rate, climb, phase, center_x, center_y, height):
-    """Helix ``(cx + R cos(ωt + φ), cy + R sin(ωt + φ), h + c t)``; the paper's spiral is
-    ``R = 3, ω = 0.3, c = 0.3, φ = 0`` and centre 0.
-
-    Starts at ``(cx + R cos φ, cy + R sin φ, h)`` (default ``(2, 0, 0)``). Speed
-    ``sqrt(R²ω² + c²)``, acceleration ``R ω²`` (horizontal).
-    """
+    """Helix ``(cx + R cos(ωt + φ), cy + R sin(ωt + φ), h + c t)``: speed ``sqrt(R²ω² + c²)``; the
+    paper's spiral is ``R = 3, ω = 0.3, c = 0.3, φ = 0``, centre 0."""
     return _helix(t, radius, rate, climb, phase, center_x, center_y, height)
 
 
-# ---------------------------------------------------------------------------------------------
-# figure-8
-# ---------------------------------------------------------------------------------------------
 @register_reference("figure8", scale=2.0, rate=0.4, height=1.0, climb=0.0)
 def figure8(t, scale, rate, height, climb):
-    """Lemniscate of Gerono ``(a sin(ωt), (a/2) sin(2ωt), h + c t)``: one figure-8 per ``2π/ω`` s.
-
-    Starts at the centre crossing ``(0, 0, h)`` (default ``(0, 0, 1)``) with velocity
-    ``(a ω, a ω, c)``. Per axis ``|ẋ|, |ẏ| ≤ a ω`` (default 0.8 m/s), ``|ẍ| ≤ a ω²``,
-    ``|ÿ| ≤ 2 a ω²`` (0.64 m/s²).
-    """
+    """Lemniscate of Gerono ``(a sin(ωt), (a/2) sin(2ωt), h + c t)``, one figure-8 per ``2π/ω`` s, from
+    ``(0, 0, h)``: ``|ẋ|, |ẏ| ≤ a ω``, ``|ẍ| ≤ a ω²``, ``|ÿ| ≤ 2 a ω²``."""
     s1, c1 = sincos(rate * t)
     s2, c2 = sincos(2.0 * rate * t)
     zero = jnp.zeros_like(t)
@@ -73,9 +53,6 @@ def figure8(t, scale, rate, height, climb):
     )
 
 
-# ---------------------------------------------------------------------------------------------
-# waypoints
-# ---------------------------------------------------------------------------------------------
 NUM_WAYPOINTS = 4
 MIN_JERK_PEAK_SPEED = 15.0 / 8.0
 """max of ``s'(τ)`` for the minimum-jerk blend ``s(τ) = 10τ³ - 15τ⁴ + 6τ⁵`` (at τ = ½)."""
@@ -102,17 +79,10 @@ def _min_jerk(tau):
 
 @register_reference("waypoints", hold=2.0, move=3.0, **_WAYPOINT_DEFAULTS)
 def waypoints(t, hold, move, x0, y0, z0, x1, y1, z1, x2, y2, z2, x3, y3, z3):
-    """Four waypoints ``P0 … P3`` visited in turn: hold each for ``hold`` s, then move to the next in
-    ``move`` s along a minimum-jerk blend ``P_j + (P_{j+1} - P_j)·s(τ)``, ``s(τ) = 10τ³ - 15τ⁴ + 6τ⁵``;
-    after ``P3`` it holds there for ever. Transition j runs over ``[j(h+m) + h, (j+1)(h+m)]``.
-
-    Position, velocity and acceleration are continuous (``s', s''`` vanish at both ends). Starts at
-    rest at ``P0`` (default ``(0, 0, 1)``; defaults P1 ``(2, 0, 1)``, P2 ``(2, 2, 2)``, P3 ``(0, 2, 1)``,
-    hold 2 s, move 3 s: done at 17 s). Per axis ``|v| ≤ 1.875·|ΔP|/move`` and
-    ``|a| ≤ 5.774·|ΔP|/move²`` (:data:`MIN_JERK_PEAK_SPEED`, :data:`MIN_JERK_PEAK_ACCELERATION`),
-    ``ΔP`` the largest step between consecutive waypoints (default 1.25 m/s, 1.28 m/s²).
-    Needs ``move > 0`` and ``hold ≥ 0``.
-    """
+    """Waypoints ``P0 … P3`` in turn: hold each ``hold`` s, then move to the next in ``move`` s (> 0)
+    along ``P_j + (P_{j+1} - P_j)·s(τ)``, ``s(τ) = 10τ³ - 15τ⁴ + 6τ⁵``; then hold ``P3`` for ever.
+    Position, velocity and acceleration are continuous; per axis ``|v| ≤ 1.875·|ΔP|/move`` and
+    ``|a| ≤ 5.774·|ΔP|/move²``."""
     points = [stack(x0, y0, z0), stack(x1, y1, z1), stack(x2, y2, z2), stack(x3, y3, z3)]
     t3 = t[..., None]
     position = jnp.zeros(t.shape + (3,), jnp.result_type(t, jnp.float32)) + points[0]
@@ -127,17 +97,13 @@ def waypoints(t, hold, move, x0, y0, z0, x1, y1, z1, x2, y2, z2, x3, y3, z3):
     return Reference(position, velocity, acceleration)
 
 
-# ---------------------------------------------------------------------------------------------
-# random smooth curves
-# ---------------------------------------------------------------------------------------------
 RANDOM_SMOOTH_TERMS = 3
 """Sines per axis in :func:`random_smooth`."""
 
 
 def _hash_uniform(seed, index):
-    """Uniform numbers in [0, 1) from a 32-bit integer hash of ``(seed, index)`` (lowbias32 by
-    C. Wellons): bitwise, so identical on every backend, and it traces (``seed`` may be a traced
-    float holding an integer value)."""
+    """Uniform numbers in [0, 1) from the lowbias32 hash (C. Wellons) of ``(seed, index)``: bitwise,
+    so identical on every backend, and traceable."""
     x = jnp.asarray(seed).astype(jnp.int32).astype(jnp.uint32) * jnp.uint32(0x9E3779B9) \
         + jnp.asarray(index, jnp.uint32)
     x = x ^ (x >> 16)
@@ -149,13 +115,9 @@ def _hash_uniform(seed, index):
 
 
 def random_smooth_coefficients(seed, amplitude, amplitude_z, min_rate, max_rate):
-    """The ``(3, K)`` amplitudes (m), angular rates (rad/s) and phases (rad) of :func:`random_smooth`.
-
-    Per axis, weights ``u_k ∈ [0.2, 1)`` are normalised so that the amplitudes sum to the axis
-    amplitude (``amplitude`` for x and y, ``amplitude_z`` for z); rates are uniform in
-    ``[min_rate, max_rate]``, phases uniform in ``[0, 2π)``. Everything comes from
-    ``hash(seed, index)``, so the same seed gives the same curve everywhere.
-    """
+    """The ``(3, K)`` amplitudes (m), rates (rad/s) and phases (rad) of :func:`random_smooth`, all
+    from ``hash(seed, index)``: weights ``u_k ∈ [0.2, 1)`` normalised to sum to the axis amplitude,
+    rates uniform in ``[min_rate, max_rate]``, phases in ``[0, 2π)``."""
     k = RANDOM_SMOOTH_TERMS
     index = jnp.arange(3 * 3 * k, dtype=jnp.uint32).reshape(3, 3, k)
     u = _hash_uniform(seed, index)
@@ -168,9 +130,8 @@ def random_smooth_coefficients(seed, amplitude, amplitude_z, min_rate, max_rate)
 
 
 def random_smooth_bounds(amplitude, amplitude_z, max_rate):
-    """Per-axis bounds ``(speed (3,), acceleration (3,))`` of :func:`random_smooth` for any seed:
-    ``|v_i| ≤ Σ_k A_ik ω_ik ≤ A_i·ω_max`` and ``|a_i| ≤ Σ_k A_ik ω_ik² ≤ A_i·ω_max²``, since each sine's
-    derivative is bounded by its amplitude times its rate and the amplitudes sum to ``A_i``."""
+    """Per-axis ``(speed (3,), acceleration (3,))`` bounds of :func:`random_smooth` for any seed,
+    ``A_i·ω_max`` and ``A_i·ω_max²`` (the amplitudes sum to ``A_i``)."""
     a = np.abs(np.array([amplitude, amplitude, amplitude_z], np.float64))
     return a * abs(max_rate), a * max_rate**2
 
@@ -178,15 +139,8 @@ def random_smooth_bounds(amplitude, amplitude_z, max_rate):
 @register_reference("random_smooth", seed=0.0, amplitude=1.5, amplitude_z=0.5, min_rate=0.1,
                     max_rate=0.6, start_x=0.0, start_y=0.0, start_z=0.0)
 def random_smooth(t, seed, amplitude, amplitude_z, min_rate, max_rate, start_x, start_y, start_z):
-    """A smooth random curve: per axis ``i``, ``start_i + Σ_k A_ik (sin(ω_ik t + φ_ik) - sin φ_ik)``
-    with ``K = 3`` terms whose coefficients are drawn from ``seed`` (an integer value, float or
-    traced) by :func:`random_smooth_coefficients`.
-
-    Starts at ``(start_x, start_y, start_z)`` (default the origin, where the vehicle starts) with a
-    non-zero velocity. Bounds (any seed, :func:`random_smooth_bounds`): per axis
-    ``|v_i| ≤ A_i·max_rate`` and ``|a_i| ≤ A_i·max_rate²`` (defaults: 0.9/0.9/0.3 m/s and
-    0.54/0.54/0.18 m/s²), and ``|p_i - start_i| ≤ 2·A_i``.
-    """
+    """Per axis ``start_i + Σ_k A_ik (sin(ω_ik t + φ_ik) - sin φ_ik)``, ``K = 3`` terms drawn from
+    ``seed`` (:func:`random_smooth_coefficients`); ``|p_i - start_i| ≤ 2·A_i``."""
     amplitudes, rates, phases = random_smooth_coefficients(seed, amplitude, amplitude_z,
                                                            min_rate, max_rate)
     s, c = sincos(rates * t[..., None, None] + phases)
