@@ -1,43 +1,17 @@
-"""Reference trajectories for the quadrotor task, scaled for a 30-gram vehicle (issue 14).
+"""Reference trajectories for the quadrotor task, scaled for a 30-gram vehicle (docs/task.md §3).
 
-Every family here is one shape with different coefficients: per axis ``i``,
+Every family is one shape with different coefficients (:class:`Harmonic`), per axis ``i``::
 
-    p_i(t) = c_i + r(t) A_i sin(w_i t + φ_i) + d_i ρ(t)
+    p_i(t) = c_i + r(t) A_i sin(w_i t + φ_i) + d_i ρ(t),   r(t) = s(t/T),   ρ(t) = ∫₀ᵗ r
 
-(:class:`Harmonic`: centre ``c``, amplitude ``A``, angular rate ``w``, phase ``φ``, drift ``d``, each
-``(3,)``, and a ramp time ``T``). The ramp ``r(t) = s(t/T)`` with the blend
-``s(τ) = 35τ⁴ - 84τ⁵ + 70τ⁶ - 20τ⁷`` on [0, 1] (1 after) grows the motion from rest: ``r`` and its
-first three derivatives vanish at t = 0 (and the derivatives at T), so the reference starts at ``c``,
-or ``c + A sin φ`` on an axis with ``sin φ ≠ 0``, at rest with zero acceleration and jerk, and its
-jerk stays continuous. The ramp adds accelerations of up to about ``6.5 A/T²`` (peak of ``s''``). ``ρ(t) = ∫₀ᵗ r`` ramps the drift (the
-helix's climb) the same way. ``T = 0`` switches the ramp off (``r = 1``, ``ρ = t``). Everything is
-analytic: :func:`evaluate` returns position, velocity, acceleration and jerk (Lee's feedforward uses
-the jerk). Because the shape is shared, the family can be drawn per episode without a ``lax.switch``:
-drawing a family is drawing coefficients.
-
-Families (``build(**params) -> Harmonic``; parameters in m, s, rad, m/s; every moving family has a
-``ramp`` in s, default 0):
-
-* ``hover``: the point ``(x, y, z)``; default ``(0, 0, 1)``.
-* ``circle``: ``(cx + R cos(wt + φ), cy + R sin(wt + φ), h)``, ``w = 2π/period``; default R 1,
-  period 4 s (speed ``R w`` = 1.57 m/s, acceleration ``R w²`` = 2.47 m/s²), height 1. Ramped, it
-  spirals out from its centre.
-* ``helix``: the circle climbing at ``climb`` m/s; default R 1, period 5 s, climb 0.2 m/s.
-* ``figure8``: lemniscate of Gerono ``(cx + a sin(wt + φ), cy + (a/2) sin(2wt + 2φ), h)``; default
-  scale 1, period 4 s. Peak speed ``√2 a w`` (at the crossing), peak accelerations ``a w²`` (x) and
-  ``2 a w²`` (y): 2.22 m/s and 4.93 m/s² at period 4 s, 2.96 m/s and 8.77 m/s² at 3 s, 1.11 m/s and
-  1.23 m/s² at 8 s. Ramped with ``φ = 0`` it starts at rest at the crossing.
-
-The training distribution (:data:`TRAINING_DISTRIBUTION`, :func:`sample_training`) draws the family
-uniformly and its parameters uniformly in the ranges listed there (periods 3–8 s, figure-8 scale
-0.5–1 m: peak speed up to 2.96 m/s; ramps of 2–4 s, or none in a quarter of the episodes). :data:`EVALUATION_REFERENCES` names the references
-of the score tables, among them the agile (period 3 and 4 s) and slow (8 s) figure-8, ramped in over
-3 s from rest.
-
-Preview offsets: the observation shows ``p(t + τ_k) - p(t)`` for a few look-ahead times. With
-``sin(θ + wτ) = sin θ cos wτ + cos θ sin wτ`` these cost a few multiply-adds per axis once ``cos wτ_k``
-and ``sin wτ_k`` are known (:func:`preview_basis`, once per episode) and the polynomials ``r``, ``ρ``
-are evaluated at ``t + τ_k``.
+with the blend ``s(τ) = 35τ⁴ - 84τ⁵ + 70τ⁶ - 20τ⁷`` on [0, 1] (1 after; ``T = 0``: ``r = 1``), whose
+first three derivatives vanish at both ends: the reference starts at rest with zero acceleration and
+jerk, and its jerk stays continuous (the ramp adds up to about ``6.5 A/T²`` of acceleration). Since
+the shape is shared, drawing a family per episode is drawing coefficients (no ``lax.switch``).
+Families (m, s, rad): ``hover``, ``circle`` (``w = 2π/period``), ``helix`` (the circle climbing at
+``climb`` m/s) and ``figure8``, a lemniscate of Gerono ``(cx + a sin(wt + φ), cy + (a/2) sin(2wt + 2φ),
+h)`` with peak speed ``√2 a w`` and peak accelerations ``a w²`` (x), ``2 a w²`` (y). Preview offsets use
+``sin(θ + wτ) = sin θ cos wτ + cos θ sin wτ`` with ``cos wτ_k``, ``sin wτ_k`` once per episode.
 """
 from __future__ import annotations
 
@@ -75,11 +49,8 @@ class QuadReference(NamedTuple):
 
 
 def ramp_terms(ramp: jax.Array, t: jax.Array) -> tuple[jax.Array, ...]:
-    """``(r, dr, d2r, d3r, ρ)`` at time ``t`` for the ramp time ``ramp`` (broadcasting): ``r = s(t/T)``
-    and its first three time derivatives, ``ρ = ∫₀ᵗ r`` (``T (7τ⁵ - 14τ⁶ + 10τ⁷ - 2.5τ⁸)`` during the
-    ramp, ``t - T/2`` after); ``(1, 0, 0, 0, t)`` when ``T = 0``. The blend
-    ``s(τ) = 35τ⁴ - 84τ⁵ + 70τ⁶ - 20τ⁷`` has its first three derivatives zero at both ends, so the
-    reference's jerk is continuous and zero at the start."""
+    """``(r, dr, d2r, d3r, ρ)`` at ``t`` for the ramp time ``ramp`` (broadcasting): ``ρ = T (7τ⁵ -
+    14τ⁶ + 10τ⁷ - 2.5τ⁸)`` during the ramp, ``t - T/2`` after; ``(1, 0, 0, 0, t)`` when ``T = 0``."""
     ramp = jnp.asarray(ramp, jnp.float32)
     t = jnp.asarray(t, jnp.float32)
     on = ramp > 0
@@ -121,10 +92,8 @@ def preview_basis(h: Harmonic, times: tuple[float, ...]) -> tuple[jax.Array, jax
 
 def preview_offsets(h: Harmonic, t: jax.Array, times: tuple[float, ...],
                     basis: tuple[jax.Array, jax.Array] | None = None) -> jax.Array:
-    """``p(t + τ_k) - p(t)`` for the look-ahead times ``τ_k``: ``(..., K, 3)``, m.
-
-    ``A (r(t+τ) (sin θ cos wτ + cos θ sin wτ) - r(t) sin θ) + d (ρ(t+τ) - ρ(t))`` with
-    ``θ = w t + φ``; ``basis`` is :func:`preview_basis` (computed here when not given)."""
+    """``p(t + τ_k) - p(t)``, ``(..., K, 3)`` m: ``A (r(t+τ) (sin θ cos wτ + cos θ sin wτ) - r(t) sin θ)
+    + d (ρ(t+τ) - ρ(t))`` with ``θ = w t + φ``; ``basis`` from :func:`preview_basis` if not given."""
     cos_wt, sin_wt = preview_basis(h, times) if basis is None else basis
     t = jnp.asarray(t, jnp.float32)
     tau = jnp.asarray(times, jnp.float32)
@@ -137,7 +106,6 @@ def preview_offsets(h: Harmonic, t: jax.Array, times: tuple[float, ...],
             + h.drift[..., None, :] * (rhok - rho0[..., None])[..., None])
 
 
-# -- families --------------------------------------------------------------------------------------------
 def _harmonic(center, amplitude, rate, phase, drift, ramp=0.0) -> Harmonic:
     f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
     vectors = [stack(*(f32(x) for x in v)) for v in (center, amplitude, rate, phase, drift)]
@@ -181,8 +149,7 @@ class QuadReferenceFamily:
     non_negative: tuple[str, ...] = ()
 
     def params(self, overrides: Mapping[str, Any] | None = None) -> dict[str, float]:
-        """Defaults updated by ``overrides``; an unknown name or a value out of range is a
-        ``ValueError`` naming the parameter and what is allowed."""
+        """Defaults updated by ``overrides``; an unknown name or an out-of-range value is a ``ValueError``."""
         overrides = dict(overrides or {})
         unknown = sorted(set(overrides) - set(self.defaults))
         if unknown:
@@ -225,7 +192,6 @@ def get_family(name: str) -> QuadReferenceFamily:
                          ) from None
 
 
-# -- the training distribution and the evaluation references ---------------------------------------------
 _PLACE = {"phase": (0.0, TWO_PI), "center_x": (-1.0, 1.0), "center_y": (-1.0, 1.0), "ramp": (2.0, 4.0)}
 TRAINING_DISTRIBUTION: dict[str, dict[str, tuple[float, float]]] = {
     "hover": {"x": (-1.0, 1.0), "y": (-1.0, 1.0), "z": (0.5, 2.0)},
@@ -241,9 +207,8 @@ reference starts at full speed)."""
 NO_RAMP_PROBABILITY = 0.25
 
 EVALUATION_RAMP = 3.0
-"""s: the ramp of every moving evaluation reference (from rest to full speed). A shorter ramp makes the
-start harder than the motion itself: the figure-8's peak acceleration with a 1 s ramp is 13.4 m/s²
-at period 3 s (9.3 without a ramp) and 5.8 at 8 s (1.3); with 3 s, 9.6 and 1.6."""
+"""s: the ramp of every moving evaluation reference. A shorter one makes the start harder than the
+motion: the period-3 s figure-8 peaks at 13.4 m/s² with a 1 s ramp, 9.6 with 3 s (9.3 without)."""
 
 EVALUATION_REFERENCES: dict[str, tuple[str, dict[str, float]]] = {
     "hover": ("hover", {}),
@@ -253,12 +218,9 @@ EVALUATION_REFERENCES: dict[str, tuple[str, dict[str, float]]] = {
     "figure8": ("figure8", {"period": 4.0, "ramp": EVALUATION_RAMP}),
     "figure8_agile": ("figure8", {"period": 3.0, "ramp": EVALUATION_RAMP}),
 }
-"""The named references of the score tables: ``name -> (family, parameters)`` (defaults otherwise).
-``figure8`` (period 4 s) and ``figure8_agile`` (3 s) are the agile figure-8 of issue 14,
-``figure8_slow`` its slow one (8 s). The moving ones ramp in over :data:`EVALUATION_RAMP` s, so an
-episode starts at rest (the figure-8s at their crossing, circle and helix at their centre);
-:func:`evaluation_references` ``(steady=True)`` gives them without the ramp (started on the curve at
-full speed: steady tracking only)."""
+"""The named references of the score tables: ``name -> (family, parameters)``. The figure-8 at
+period 4 s, its agile (3 s) and slow (8 s) versions; the moving ones ramp in over
+:data:`EVALUATION_RAMP` s from rest (:func:`evaluation_references` ``(steady=True)``: no ramp)."""
 
 
 def evaluation_references(steady: bool = False) -> dict[str, Harmonic]:
@@ -271,12 +233,8 @@ def evaluation_references(steady: bool = False) -> dict[str, Harmonic]:
 
 
 def sample_training(key: jax.Array, families: tuple[str, ...] = FAMILIES) -> Harmonic:
-    """One reference drawn from :data:`TRAINING_DISTRIBUTION`: the family uniformly among
-    ``families`` (default: all), then each of its parameters uniformly; returns its coefficients (a
-    select over the families' draws).
-
-    All the numbers come from one ``jax.random.uniform`` call (one random-bits kernel to compile,
-    not one per parameter); its layout does not depend on ``families``."""
+    """One reference drawn from :data:`TRAINING_DISTRIBUTION` (family uniform among ``families``, then
+    each parameter uniform), from one ``jax.random.uniform`` call whose layout ignores ``families``."""
     sizes = [len(TRAINING_DISTRIBUTION[name]) for name in FAMILIES]
     u = jax.random.uniform(key, (2 + sum(sizes),))
     chosen = jnp.minimum(jnp.floor(u[0] * len(families)), len(families) - 1).astype(jnp.int32)
