@@ -1,39 +1,17 @@
-"""Lee's geometric SE(3) tracking controller for the quadrotor task, as a jittable policy (issue 14).
+"""Lee's geometric SE(3) tracking controller for the quadrotor task as a jittable ``(init, apply)`` policy.
 
-The policy form is that of :mod:`uavjax.control` and :mod:`uavjax.evaluation`:
-``init(first_obs) -> carry`` and ``apply(carry, obs) -> (action, carry)`` on one observation, so it runs
-in ``uavjax.evaluation.rollout``, can be vmapped, and can label states as a behaviour-cloning expert.
+The law of Lee, Leok & McClamroch (CDC 2010) in the form of the Crazyflie firmware's ``controller_lee.c``
+with its integrals (sums of ``e·dt``), on the observation's errors and the *nominal* ``m``, ``J``::
 
-The law (T. Lee, M. Leok, N. H. McClamroch, *Geometric tracking control of a quadrotor UAV on SE(3)*,
-CDC 2010, in the form of the Crazyflie firmware's ``controller_lee.c``, with its two integral terms).
-With the observation's errors ``e_p = p - p_ref``, ``e_v = v - v_ref``, the reference's acceleration
-``a`` and jerk ``j`` and the controller's *nominal* mass ``m`` and inertia ``J``::
-
-    F   = m (a + g e₃ - k_p ⊙ e_p - k_v ⊙ e_v - k_ip ⊙ ∫e_p)  desired force, N
-    T   = F · R e₃                                          collective thrust, N
-    b₃ = F/|F|,  b₂ = b₃ × e₁ / |b₃ × e₁|,  b₁ = b₂ × b₃       R_d = [b₁ b₂ b₃]   (yaw 0)
-    e_R = ½ (R_dᵀ R - Rᵀ R_d)^∨
-    h   = m/T (j - (b₃·j) b₃),   ω_d = (-h·b₂, h·b₁, 0),   ω_r = Rᵀ R_d ω_d
+    F   = m (a + g e₃ - k_p ⊙ e_p - k_v ⊙ e_v - k_ip ⊙ ∫e_p),   T = F · R e₃
+    b₃ = F/|F|,  b₂ = b₃ × e₁ / |b₃ × e₁|,  b₁ = b₂ × b₃,  R_d = [b₁ b₂ b₃]   (yaw 0)
+    e_R = ½ (R_dᵀ R - Rᵀ R_d)^∨,   h = m/T (j - (b₃·j) b₃),   ω_d = (-h·b₂, h·b₁, 0),   ω_r = Rᵀ R_d ω_d
     M   = -k_R ⊙ e_R - k_ω ⊙ (ω - ω_r) - k_iR ⊙ ∫e_R + ω × J ω
-    f   = clip(A⁻¹ [T, M], 0, f_max)   →   u = 2 f / f_max - 1        (A: the X allocation)
+    f   = clip(A⁻¹ [T, M], 0, f_max),   u = 2 f / f_max - 1
 
-The integrals are sums of ``e·dt`` over the steps so far (the carry), as in the firmware.
-
-It ignores the motor lag (it commands thrusts as if they were instantaneous) and clips each motor
-separately when it saturates: the two weaknesses a learned policy can exploit on agile references.
-
-Gains (:class:`LeeGains`): :data:`FIRMWARE_GAINS` are the Crazyflie firmware's ``controller_lee``
-defaults (position 7 and velocity 4 per axis, times m; K_R = (0.007, 0.007, 0.008) N m/rad,
-K_ω = (0.00115, 0.00115, 0.002) N m s/rad; the attitude integral K_iR = 0.03 N m/(rad s) and no
-position integral; bitcraze/crazyflie-firmware, as of 2024). :data:`TUNED_GAINS`
-are the same law re-tuned on this task's cost by ``experiments/tune_lee.py`` (procedure and result in
-``docs/quadrotor.md``).
-
-Modes: ``"oracle"`` evaluates the reference's acceleration and jerk analytically at ``t = step·dt``
-(the carry counts steps; the episode's reference coefficients are the config's, or given); the
-``"observation"`` mode sees only the observation and estimates them from the preview offsets
-``Δ_k = p(t + τ_k) - p(t)`` by the least-squares polynomial ``Δ(τ) ≈ v τ + a τ²/2 + j τ³/6 + s τ⁴/24``
-(a fixed linear map of the offsets).
+It ignores the motor lag and clips saturated motors separately: the weaknesses a learned policy can
+exploit on agile references. ``"oracle"`` mode evaluates the reference's ``a``, ``j`` at ``step·dt``;
+``"observation"`` fits them to the preview offsets, ``Δ(τ) ≈ v τ + a τ²/2 + j τ³/6 + s τ⁴/24``.
 """
 from __future__ import annotations
 
@@ -55,10 +33,8 @@ MODES = ("oracle", "observation")
 
 @struct.dataclass
 class LeeGains:
-    """Gains of :func:`lee_controller`, each ``(3,)`` float32 (per world/body axis): position ``kp``
-    (1/s²), velocity ``kv`` (1/s) and position integral ``kip`` (1/s³), all multiplied by the nominal
-    mass; attitude ``kr`` (N m/rad), rate ``kw`` (N m s/rad) and attitude integral ``kir``
-    (N m/(rad s)). A pytree, so a tuning loop can pass gains as traced arrays."""
+    """Gains of :func:`lee_controller`, each ``(3,)`` float32: ``kp`` (1/s²), ``kv`` (1/s), ``kip`` (1/s³),
+    all times the nominal mass; ``kr`` (N m/rad), ``kw`` (N m s/rad), ``kir`` (N m/(rad s)). A pytree."""
 
     kp: jax.Array
     kv: jax.Array
@@ -69,8 +45,7 @@ class LeeGains:
 
     @classmethod
     def create(cls, kp, kv, kr, kw, kip=0.0, kir=0.0) -> "LeeGains":
-        """Gains from numbers (one per axis or one for all): ``kp, kv, kr, kw`` finite and > 0, the
-        integral gains finite and >= 0."""
+        """Gains from numbers (one per axis or one for all): ``kp, kv, kr, kw`` > 0, integrals >= 0."""
         out = {}
         for name, value in (("kp", kp), ("kv", kv), ("kr", kr), ("kw", kw), ("kip", kip),
                             ("kir", kir)):
@@ -90,23 +65,18 @@ GAIN_NAMES = ("kp", "kv", "kr", "kw", "kip", "kir")
 
 FIRMWARE_GAINS = LeeGains.create(kp=7.0, kv=4.0, kr=(0.007, 0.007, 0.008), kw=(0.00115, 0.00115, 0.002),
                                  kip=0.0, kir=0.03)
-"""The Crazyflie firmware's ``controller_lee`` gains."""
+"""The Crazyflie firmware's ``controller_lee`` defaults (bitcraze/crazyflie-firmware, 2024)."""
 
 TUNED_GAINS = LeeGains.create(kp=(31.5279, 31.5279, 63.1107), kv=(15.456, 15.456, 20.6598),
                               kr=(0.00769538, 0.00769538, 0.00162071),
                               kw=(0.00116449, 0.00116449, 0.000467535), kip=0.161225,
                               kir=0.00382266)
-"""Lee re-tuned on the task's cost by ``python -m experiments.tune_lee`` (its defaults: Nelder–Mead,
-1016 evaluations, 64 training episodes of 5 s per condition; record in
-``docs/quadrotor_lee_tuning.json``): mean episode cost 2.705 with the firmware's gains, 0.536 tuned
-(nominal vehicle 0.466, randomised 0.605). A stiffer position loop (4.5x horizontal, 9.0x vertical
-position gain), which also shrinks the offset a mass error leaves, a softer yaw loop and small
-integrals."""
+"""Lee re-tuned on the task's cost by ``python -m experiments.tune_lee`` (record in
+``docs/quadrotor_lee_tuning.json``): a stiffer position loop, a softer yaw loop and small integrals."""
 
 
 class LeeCarry(NamedTuple):
-    """Controller memory: the step index ``t`` (int32; the oracle's clock) and the integrals
-    ``Σ e_p·dt`` (m s) and ``Σ e_R·dt`` (rad s), each (3,)."""
+    """Controller memory: step ``t`` (int32, the oracle's clock), ``Σ e_p·dt`` (m s), ``Σ e_R·dt`` (rad s)."""
 
     step: jax.Array
     position_integral: jax.Array
@@ -134,9 +104,8 @@ def _dot(a, b):
 
 def lee_law(e_p, e_v, rotation, omega, accel, jerk, gains: LeeGains, config: QuadrotorConfig,
             position_integral=(0.0, 0.0, 0.0), attitude_integral=(0.0, 0.0, 0.0)):
-    """Lee's law (module docstring) on one observation's quantities; returns the normalised motor
-    commands ``u`` (4,) and the attitude error ``e_R`` (3,). ``rotation`` is the 9 entries of R
-    row-major; the rest are (3,) vectors."""
+    """Lee's law on one observation's quantities (``rotation``: R's 9 entries row-major); returns
+    the normalised motor commands ``u`` (4,) and ``e_R`` (3,)."""
     m, g = config.mass, config.gravity
     jx, jy, jz = config.inertia
     f = [m * (accel[i] + (g if i == 2 else 0.0) - gains.kp[i] * e_p[i] - gains.kv[i] * e_v[i]
@@ -151,16 +120,13 @@ def lee_law(e_p, e_v, rotation, omega, accel, jerk, gains: LeeGains, config: Qua
     y = [c / norm_y for c in y]
     x = _cross(y, z)
     rd = [[x[i], y[i], z[i]] for i in range(3)]                  # R_d row-major
-    # E = R_dᵀ R: E[a][b] = Σ_i R_d[i][a] R[i][b]
-    e_mat = [[sum(rd[i][a] * r[i][b] for i in range(3)) for b in range(3)] for a in range(3)]
-    # e_R = ½ vee(E - Eᵀ)
-    e_r = (0.5 * (e_mat[2][1] - e_mat[1][2]), 0.5 * (e_mat[0][2] - e_mat[2][0]),
+    e_mat = [[sum(rd[i][a] * r[i][b] for i in range(3)) for b in range(3)] for a in range(3)]  # E = R_dᵀ R
+    e_r = (0.5 * (e_mat[2][1] - e_mat[1][2]), 0.5 * (e_mat[0][2] - e_mat[2][0]),  # ½ vee(E - Eᵀ)
            0.5 * (e_mat[1][0] - e_mat[0][1]))
     zj = _dot(z, jerk)
     h = [m / thrust * (jerk[i] - zj * z[i]) for i in range(3)]
     omega_d = (-_dot(h, y), _dot(h, x), 0.0)
-    # ω_r = Rᵀ R_d ω_d = Eᵀ ω_d
-    omega_r = [sum(e_mat[a][b] * omega_d[a] for a in range(3)) for b in range(3)]
+    omega_r = [sum(e_mat[a][b] * omega_d[a] for a in range(3)) for b in range(3)]  # Eᵀ ω_d
     jw = (jx * omega[0], jy * omega[1], jz * omega[2])
     gyro = _cross(omega, jw)
     moment = [-gains.kr[i] * e_r[i] - gains.kw[i] * (omega[i] - omega_r[i])
@@ -174,20 +140,11 @@ def lee_law(e_p, e_v, rotation, omega, accel, jerk, gains: LeeGains, config: Qua
 
 def lee_controller(config: QuadrotorConfig | Any, mode: str = "oracle", gains: LeeGains | None = None,
                    *, reference: qref.Harmonic | None = None):
-    """Lee's controller for ``config``'s task as ``(init, apply)``.
+    """Lee's controller for ``config``'s task (a :class:`QuadrotorConfig` or an env) as
+    ``init(first_obs) -> LeeCarry``, ``apply(carry, obs) -> (u (4,) in [-1, 1], carry)``.
 
-    Args:
-      config: a :class:`QuadrotorConfig` or an env with ``.config``: ``dt``, the nominal vehicle and
-        the observation layout; the oracle also reads the reference.
-      mode: ``"oracle"`` (analytic acceleration and jerk of the reference at ``step·dt``) or
-        ``"observation"`` (estimated from the observation's preview offsets).
-      gains: :class:`LeeGains`; default :data:`FIRMWARE_GAINS`. May hold traced arrays.
-      reference: oracle only: the episode's coefficients (e.g. ``state.info["reference"]``; may be
-        traced) instead of the config's fixed reference.
-
-    Returns:
-      ``init(first_obs) -> LeeCarry`` and ``apply(carry, obs) -> (u (4,), carry)``; pure, jittable;
-      ``u`` are normalised motor commands in [-1, 1].
+    ``gains`` default to :data:`FIRMWARE_GAINS` (may be traced); ``reference`` (oracle only, may be
+    traced) replaces the config's fixed reference by the episode's.
     """
     config = getattr(config, "config", config)
     if not isinstance(config, QuadrotorConfig):
