@@ -1,32 +1,12 @@
-"""The optimal-control limit of the tracking task: the best any controller can do (SPEC §6).
+"""The optimal-control limit of the tracking task: the best any controller can do (docs/task.md §6).
 
-The position of the paper's UAV is linear in its linear accelerations, and the three axes decouple. For
-one axis, with ``a = (a_0 … a_{N-1})`` and the post-step positions ``p_{t+1}`` (SPEC §4),
-
-* explicit Euler (``p' = p + v·dt``, ``v' = v + a·dt``):
-  ``p_{t+1} = p_0 + (t+1)·dt·v_0 + dt² · Σ_{s<t} (t - s)·a_s``
-* semi-implicit Euler (``v' = v + a·dt``, ``p' = p + v'·dt``):
-  ``p_{t+1} = p_0 + (t+1)·dt·v_0 + dt² · Σ_{s≤t} (t + 1 - s)·a_s``
-
-so ``p = c + M a`` with a lower-triangular ``M``. Over all action sequences within ``±5`` (the
-environment's clip), this module solves, per axis,
-
-* ``objective="l1"``: ``min Σ_t |p_{t+1} - p_ref((t+1)·dt)|``, a linear program in ``(a, s)`` with
-  ``-s ≤ M a + c - r ≤ s``, solved by HiGHS (``scipy.optimize.linprog(method="highs")``): the lower
-  bound of every controller's position MAE;
-* ``objective="l2"``: ``min Σ_t (p_{t+1} - p_ref)²``, a bounded least-squares problem
-  (``scipy.optimize.lsq_linear``, trust-region reflective with exact
-  least-squares steps): the lower bound of every controller's position RMSE.
-
-The figures are those of a noise-free episode (``action_noise_std`` is ignored). Attitude does not
-enter the position error; the limit's attitude is at rest. Everything here is float64 numpy except the
-reference, which is evaluated by the same jnp function (float32) the environment uses.
-
-Example (SPEC §6: spiral, dt 0.1, from rest)::
-
-    from uavjax.limit import optimal_control_limit
-    res = optimal_control_limit(EnvConfig(), objective="l1")
-    res.metrics["position"]["mae"]["overall"]   # 0.0387
+The paper's UAV position is linear in the linear accelerations, axis by axis: the post-step positions
+are ``p = c + M a`` with ``M`` lower-triangular (:func:`position_map`; explicit Euler
+``p_{t+1} = p_0 + (t+1)·dt·v_0 + dt² Σ_{s<t} (t - s)·a_s``, semi-implicit ``Σ_{s≤t} (t + 1 - s)·a_s``).
+Over all actions within ±5, ``objective="l1"`` minimises ``Σ_t |p_{t+1} - p_ref|`` (an LP, HiGHS: the
+bound on any controller's position MAE) and ``"l2"`` minimises ``Σ_t (p_{t+1} - p_ref)²`` (bounded
+least squares: the RMSE bound). Noise-free, float64, with the reference evaluated by the env's own
+float32 function.
 """
 from __future__ import annotations
 
@@ -47,22 +27,10 @@ OBJECTIVES = ("l1", "l2")
 
 @dataclasses.dataclass(frozen=True)
 class LimitResult:
-    """One solved limit problem.
-
-    Attributes:
-      objective: ``"l1"`` or ``"l2"``.
-      metrics: ``{"position"|"velocity"|"speed_relative_to_stationary_target": {"mae"|"rmse":
-        {"x","y","z","overall": float}}}``, the layout of :func:`uavjax.metrics.tracking_metrics`.
-        Only the position figure of the chosen objective is optimal (MAE for ``l1``, RMSE for
-        ``l2``); the other figures are those of the optimal trajectory found (the optimum need not be
-        unique: e.g. under explicit Euler the last action moves no post-step position, so the last
-        velocity error is arbitrary; it is set here by ``a_{N-1} = 0``).
-      action: ``(N, 3)`` optimal linear accelerations ``a_t`` (m/s², within ±5).
-      position: ``(N, 3)`` post-step positions ``p_{t+1}`` (m).
-      velocity: ``(N, 3)`` post-step velocities ``v_{t+1}`` (m/s).
-      target_position: ``(N, 3)`` ``p_ref((t+1)·dt)``.
-      target_velocity: ``(N, 3)`` ``v_ref((t+1)·dt)``.
-      objective_value: per-axis optimal objective (``Σ|e|`` or ``Σe²``), shape (3,).
+    """One solved limit problem: ``metrics`` in the layout of :func:`uavjax.metrics.tracking_metrics`
+    (only the chosen objective's position figure is optimal; the optimum need not be unique, the last
+    explicit-Euler action is set to 0), the ``(N, 3)`` optimal ``action`` (m/s²), post-step
+    ``position`` and ``velocity``, the targets at ``(t+1)·dt`` and the per-axis ``objective_value``.
     """
 
     objective: str
@@ -93,8 +61,8 @@ def velocity_map(num_steps: int, dt: float) -> np.ndarray:
 
 def simulate_axes(action: np.ndarray, dt: float, initial_position, initial_velocity,
                   integrator: str = "explicit") -> tuple[np.ndarray, np.ndarray]:
-    """Post-step positions and velocities ``(N, 3)`` of the linear dynamics under ``action`` (N, 3),
-    by plain recursion in float64 (an independent check of :func:`position_map`)."""
+    """Post-step positions and velocities ``(N, 3)`` under ``action`` (N, 3) by plain float64
+    recursion: an independent check of :func:`position_map`."""
     action = np.clip(np.asarray(action, np.float64), -ACTION_BOUND, ACTION_BOUND)
     p = np.asarray(initial_position, np.float64) * np.ones(3)
     v = np.asarray(initial_velocity, np.float64) * np.ones(3)
@@ -128,8 +96,7 @@ def metrics_of(position, velocity, target_position, target_velocity) -> dict:
 
 
 def reference_samples(config: EnvConfig, reference_params: Mapping[str, Any] | None = None):
-    """``(p_ref, v_ref)`` at ``(t+1)·dt`` for ``t = 0 … N-1``, float64 ``(N, 3)`` each, computed by the
-    family's jnp function exactly as the environment calls it (float32 time ``step·dt``)."""
+    """``(p_ref, v_ref)`` at ``(t+1)·dt``, float64 ``(N, 3)``, computed as the environment does (float32)."""
     family = get_reference(config.trajectory)
     params = family.params({**dict(config.trajectory_params), **dict(reference_params or {})})
     params = {k: jnp.float32(v) for k, v in params.items()}
@@ -173,19 +140,9 @@ def optimal_control_limit(
     reference_params: Mapping[str, Any] | None = None,
     **overrides: Any,
 ) -> LimitResult:
-    """The best achievable tracking of ``config``'s task over all action sequences within ±5.
-
-    Args:
-      config: the task (reference family and parameters, ``dt``, ``episode_steps``, ``integrator``);
-        default :class:`EnvConfig()` (the paper's spiral). ``overrides`` replace its fields.
-      objective: ``"l1"`` (minimise Σ|e_p|: the MAE limit) or ``"l2"`` (minimise Σe_p²: the RMSE limit).
-      initial_position, initial_velocity: the start state ``p_0`` (m) and ``v_0`` (m/s), 3 numbers or
-        a scalar each; default at rest at the origin (the config's ``initial_state`` is not drawn).
-      reference_params: overrides of the family's parameters on top of ``config.trajectory_params``.
-
-    Returns:
-      a :class:`LimitResult` with the metrics in the layout of ``uavjax.metrics.tracking_metrics``.
-    """
+    """The best achievable tracking of ``config``'s task (default the paper's spiral, + ``overrides``)
+    over all action sequences within ±5, from ``initial_position``/``initial_velocity`` (default rest
+    at the origin); ``reference_params`` override the family's. Returns a :class:`LimitResult`."""
     config = EnvConfig() if config is None else config
     if overrides:
         config = config.replace(**overrides)
