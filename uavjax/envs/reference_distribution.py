@@ -1,47 +1,13 @@
-"""A distribution of references for training one *general* tracker, and the held-out references that
-validate and test it.
+"""A distribution of references for training one *general* tracker, and held-out references to test it.
 
-The ``mixture`` reference family
---------------------------------
-``mixture`` is a registered family whose parameters are a family index ``family`` (0 … 5, in the order
-of :data:`MIXTURE_MEMBERS`: spiral, circle, helix, figure8, waypoints, random_smooth) plus the
-parameters of *every* member, named ``"<member>.<parameter>"`` (e.g. ``"helix.radius"``); it evaluates
-the selected member with ``jax.lax.switch`` (a select over all members under ``vmap``). Its defaults
-are every member's defaults with ``family = 0``: the paper's spiral. Because the index is a parameter
-like any other, one compiled program can run any reference of any family (the evaluation matrix uses
-this), and ``reset`` can draw the family per episode. :func:`mixture_params` and :func:`member_of`
-convert between a ``(family, params)`` pair and the mixture's parameters.
-
-The training distribution (``EnvConfig(trajectory="mixture", reference_distribution="train")``)
------------------------------------------------------------------------------------------------
-At every ``reset`` the family is drawn uniformly from the six members and its parameters from
-:data:`TRAINING_DISTRIBUTION` (every member's parameters are drawn, so the pytree is fixed; only the
-selected one matters). Intervals are uniform; a union of intervals is uniform on the union. The
-ranges leave out *held-out intervals* (:data:`HELD_OUT_INTERVALS`) that no training episode visits:
-
-=============  ==============================================  ======================
-family         training ranges (m, rad/s, m/s, s)              held out
-=============  ==============================================  ======================
-spiral         radius [1.5, 2.5] ∪ [3.5, 4.5],                 radius (2.5, 3.5)
-               rate [0.2, 0.35] ∪ [0.45, 0.6], climb [0.1, 0.4]  rate (0.35, 0.45)
-circle         radius, rate as spiral; phase [0, 2π);           as spiral
-               centre x, y [-1, 1]; height [0, 2]
-helix          as circle, climb [0.1, 0.4], height [0, 1]       as spiral
-figure8        scale [1, 2] ∪ [3, 4], rate as spiral,           scale (2, 3), rate (0.35, 0.45)
-               height [0.5, 2], climb [0, 0.1]
-waypoints      4 points in x, y [-2.5, 2.5], z [0, 2.5];        move (2.75, 3.25)
-               hold [1, 3], move [2.5, 2.75] ∪ [3.25, 4]
-random_smooth  seed an integer in [0, 2²⁰), amplitude [1, 2],   seeds >= 2²⁰
-               amplitude_z [0.25, 0.75] (rates 0.1–0.6, start 0)
-=============  ==============================================  ======================
-
-So the paper's spiral (radius 3) is never drawn in training. :data:`EVALUATION_REFERENCES` lists, per
-family, three evaluation sets (:data:`EVALUATION_SETS`): its ``default`` parameters, a ``validation``
-set and a ``test`` set. Both of the latter lie in the held-out intervals (:func:`in_training_support`
-checks a reference against the distribution). The ``validation`` set (named ``held_out`` before) is
-what the general tracker's training settings were tuned on, so it is no untouched test; the ``test``
-set was fixed afterwards, without looking at any policy's result on it, and is what the acceptance of
-``experiments.general_tracker`` is judged on.
+The registered ``mixture`` family takes a family index ``family`` (into :data:`MIXTURE_MEMBERS`) plus
+every member's parameters as ``"<member>.<parameter>"`` and evaluates the selected member with
+``lax.switch``, so one compiled program runs any reference and ``reset`` can draw the family; its
+defaults are the paper's spiral. With ``reference_distribution="train"`` each reset draws the family
+uniformly and every parameter from :data:`TRAINING_DISTRIBUTION`, whose ranges leave out the
+:data:`HELD_OUT_INTERVALS` (the paper's spiral, radius 3, is never drawn). The ``validation`` and
+``test`` sets of :data:`EVALUATION_REFERENCES` lie in those intervals; training settings were tuned on
+``validation`` only, and ``test`` was fixed before any policy was scored on it.
 """
 from __future__ import annotations
 
@@ -70,8 +36,7 @@ def _mixture_defaults() -> dict[str, float]:
 
 @register_reference("mixture", **_mixture_defaults())
 def mixture(t, family, **params):
-    """The member ``MIXTURE_MEMBERS[round(family)]`` (index clipped to 0 … 5) with its parameters taken
-    from ``params["<member>.<name>"]``; see the module docstring."""
+    """The member ``MIXTURE_MEMBERS[round(family)]`` (clipped) with its ``params["<member>.<name>"]``."""
     branches = []
     for name in MIXTURE_MEMBERS:
         member = get_reference(name)
@@ -105,7 +70,6 @@ def member_of(params: Mapping[str, Any]) -> tuple[str, dict[str, float]]:
     return name, {k: float(params.get(f"{name}.{k}", v)) for k, v in defaults.items()}
 
 
-# -- the training distribution -------------------------------------------------------------------------
 _TOL = 1e-6  # relative: float32 rounding of a draw
 
 
@@ -222,21 +186,14 @@ EVALUATION_REFERENCES: dict[str, dict[str, dict[str, float]]] = {
                       "validation": {"seed": float(2**20 + 12345)},
                       "test": {"seed": float(2**20 + 777777)}},
 }
-"""The evaluation references: per family its ``default`` parameters, a ``validation`` set and a
-``test`` set (parameters not given are the family's defaults). The ``validation`` sets (called
-``held_out`` before) are the references the general tracker's training settings were chosen on; the
-``test`` sets were fixed afterwards, before any policy was evaluated on them, and are scored once.
-Both lie outside the training support, in the held-out intervals of :data:`HELD_OUT_INTERVALS`
-(e.g. waypoint move times 3.0 s and 2.9 s, random-smooth seeds 2²⁰ + 12345 and 2²⁰ + 777777); a
-``test`` reference differs from its family's ``validation`` one. The defaults of spiral (the paper's, radius 3), figure8 (rate 0.4) and waypoints
-(move 3 s) are held out too; those of circle, helix and random_smooth (seed 0) lie inside the training
-distribution."""
+"""Per family: the ``default`` parameters and the ``validation`` and ``test`` sets (others at the
+family's defaults), the latter two in the held-out intervals. The defaults of spiral, figure8 and
+waypoints are held out too; those of circle, helix and random_smooth lie inside the training support."""
 
 
 def evaluation_references(which: tuple[str, ...] = EVALUATION_SETS) -> list[tuple[str, str, dict]]:
-    """``[(name, family, params)]`` of :data:`EVALUATION_REFERENCES`, e.g. ``("helix/test",
-    "helix", {...})``, families in the order of :data:`MIXTURE_MEMBERS`, sets in the order of
-    ``which``."""
+    """``[(name, family, params)]`` of :data:`EVALUATION_REFERENCES` (e.g. ``"helix/test"``), families
+    in :data:`MIXTURE_MEMBERS` order, sets in ``which`` order."""
     unknown = [w for w in which if w not in EVALUATION_SETS]
     if unknown:
         raise ValueError(f"unknown evaluation set(s) {unknown}; known: {list(EVALUATION_SETS)}")
