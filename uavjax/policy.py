@@ -1,18 +1,9 @@
 """Trained actors on disk, and loaded back as controllers with numpy in and out.
 
-A saved policy is a directory of two files:
-
-* ``actor.msgpack``: the actor's parameters, ``flax.serialization.to_bytes`` (msgpack; no pickle);
-* ``policy.json``: the format version, the network description (algorithm, actor type, window k,
-  layer sizes), the full :class:`~uavjax.config.TrainConfig` it was trained with (to rebuild the
-  network and to know the task: ``dt``, reference, …), free-form metadata and the SHA-256 of
-  ``actor.msgpack``.
-
-``load_policy(path)`` checks the digest, rebuilds the network from the config, checks that the
-description and the parameters' key paths, shapes and dtypes agree with it and refuses anything else
-with a :class:`PolicyError`. The :class:`Policy` it returns acts on one observation ``(15,)`` or a
-batch ``(B, 15)``; the LSTM window of the last k observations is the carry (SPEC §2: k copies of the
-first observation at reset), exactly as :func:`uavjax.trainer.window_policy` does during training.
+A saved policy is a directory: ``actor.msgpack`` (flax ``to_bytes``, no pickle) and ``policy.json``
+(format version, network description, the full :class:`~uavjax.config.TrainConfig`, metadata, the
+SHA-256 of ``actor.msgpack``). :func:`load_policy` checks it all and raises :class:`PolicyError`
+otherwise; the LSTM window is the carry, k copies of the first observation at reset (docs/task.md §2).
 """
 from __future__ import annotations
 
@@ -81,11 +72,9 @@ def _compare(got: dict, want: dict) -> str | None:
 
 def save_policy(path: str | os.PathLike, trainer_config: TrainConfig, actor_params: Any,
                 metadata: dict | None = None) -> Path:
-    """Write the actor ``actor_params`` (one seed's, unbatched) of a ``trainer_config`` run to the
-    directory ``path`` (created; existing policy files are replaced). ``metadata`` is JSON-able extra
-    information kept in ``policy.json`` (e.g. the seed). The parameter file is written first and
-    ``policy.json`` (which holds its digest) last, each by an atomic rename, so an interrupted save is
-    never mistaken for a complete one. Returns ``path``."""
+    """Write one seed's ``actor_params`` of a ``trainer_config`` run to the directory ``path``, with
+    JSON-able ``metadata``. ``policy.json`` (holding the parameters' digest) is renamed into place
+    last, so an interrupted save is never mistaken for a complete one. Returns ``path``."""
     if not isinstance(trainer_config, TrainConfig):
         raise TypeError(f"trainer_config must be a TrainConfig, got {type(trainer_config).__name__}")
     agent = _agent(trainer_config)
@@ -114,15 +103,10 @@ def save_policy(path: str | os.PathLike, trainer_config: TrainConfig, actor_para
 
 
 def load_policy(path: str | os.PathLike) -> "Policy":
-    """Load a policy written by :func:`save_policy`. ``path`` is its directory, its ``policy.json``,
-    or a seed directory of a run (``DIR/<algorithm>/seed_<i>``, what the command lines print), whose
-    ``policy/`` folder holds it.
-
-    Raises ``FileNotFoundError`` if ``path`` does not exist and :class:`PolicyError` if a file is
-    missing, damaged (digest mismatch, unreadable JSON or msgpack), disagrees with the network the
-    stored config describes or holds non-finite parameters. Nothing is used before every check
-    passed.
-    """
+    """Load a policy of :func:`save_policy` from its directory, its ``policy.json`` or a run's seed
+    directory (``DIR/<algorithm>/seed_<i>``). ``FileNotFoundError`` if ``path`` does not exist;
+    :class:`PolicyError` if a file is missing or damaged, disagrees with the stored config's network
+    or holds non-finite parameters."""
     path = Path(path)
     if path.is_file() and path.name == META_FILE:
         path = path.parent
@@ -188,17 +172,11 @@ def load_policy(path: str | os.PathLike) -> "Policy":
 
 
 class Policy:
-    """A trained actor as a controller.
+    """A trained actor as a controller: ``reset(first_obs) -> carry``, ``act(carry, obs) -> (action,
+    carry)`` on numpy, one observation ``(obs,)`` or a batch ``(B, obs)`` (carry ``(..., k, obs)``).
 
-    ``reset(first_obs) -> carry`` and ``act(carry, obs) -> (action, carry)`` take and return numpy
-    arrays, for one observation ``(15,)`` (carry ``(k, 15)``, action ``(6,)``) or a batch ``(B, 15)``
-    (carry ``(B, k, 15)``, action ``(B, 6)``) on the paper's task; on another task (``config.task``)
-    its observation and action sizes take the place of 15 and 6 (the quadrotor: 34 and 4). The step is one jitted function per policy (it compiles
-    once per input shape). :meth:`functional` gives the same policy as a jittable ``(init, apply)``
-    pair, the form :mod:`uavjax.evaluation` scans.
-
-    The networks read the target's motion per second, so they need the sample time they run at:
-    by default the training ``dt``; :meth:`at_dt` gives the same policy for another ``dt``.
+    :meth:`functional` gives the jittable ``(init, apply)`` form; the networks read the target's
+    motion per second, so :meth:`at_dt` runs the same policy at another sample time.
     """
 
     def __init__(self, config: TrainConfig, actor_params: Any, metadata: dict | None = None,
@@ -235,8 +213,8 @@ class Policy:
 
     @property
     def params_sha256(self) -> str | None:
-        """The SHA-256 of the saved parameters' bytes (as recorded beside them; ``None`` for a policy
-        not loaded from disk): what identifies a saved policy for data collected with it."""
+        """The SHA-256 of the saved parameters (``None`` if not loaded from disk): what identifies
+        a saved policy for data collected with it."""
         if self.path is None:
             return None
         return json.loads((self.path / META_FILE).read_text())["params_sha256"]
@@ -255,8 +233,7 @@ class Policy:
 
     @property
     def actor_observation_size(self) -> int:
-        """The leading part of the observation the actor reads (the whole observation unless the
-        task appends critic-only extras, e.g. the quadrotor's ``privileged_observation``)."""
+        """The leading part of the observation the actor reads (without critic-only extras)."""
         from uavjax.envs.tasks import task_of
 
         return task_of(self.config.env).actor_observation_size(self.config.env)
@@ -280,9 +257,8 @@ class Policy:
         return action, np.asarray(window)
 
     def functional(self, params: Any = None) -> tuple[Callable, Callable]:
-        """``(init, apply)`` on single observations (pure, jittable, vmappable). ``params`` replaces the
-        policy's own (e.g. traced parameters, so that one compiled evaluation serves many policies of
-        the same network)."""
+        """``(init, apply)`` on single observations (pure, jittable); ``params`` (e.g. traced) replace
+        the policy's own, so one compiled evaluation serves many policies of the same network."""
         return self._window_policy(self.agent, self.params if params is None else params)
 
     def __repr__(self) -> str:
