@@ -1,40 +1,18 @@
 """Disturbances of the tracking task, composable in :class:`~uavjax.envs.uav_env.EnvConfig`.
 
-Every disturbance is off by default, so the paper's task (and its compiled step) is unchanged; each one
-is switched on by its own config fields and costs nothing in the compiled step while it is off (the
-switches are Python ``if``s on the static config). Units: m, s, m/s², rad/s², Hz.
+Each is off by default and then costs nothing in the compiled step (Python ``if``s on the static
+config). One step ``t → t+1`` with everything on, in order (m, s, m/s², rad/s², Hz)::
 
-One step ``t → t+1`` with everything on, in the order the environment applies them::
+    a_t     = sanitised command (NaN/inf → 0)
+    d_t     = a_{t-n}  (0 for t < n)                 actuator delay, n = action_delay_steps
+    g_t     = g ⊙ d_t,  g_i = g₀_i + U[-r, r]         actuator gain, drawn per episode
+    e_t     = clip(g_t + ε_t, ±5),  ε_t ~ N(0, σ² I)  the paper's action noise (docs/task.md §5)
+    v'      = v + (e_t,lin + w(t·dt))·dt,  w_i(t) = W_i + Σ_k A_k sin(2π f_k t + φ_ik)
+    obs_t+1 = [p', v', Θ', ω', p_ref] + η_{t+1}       η ~ N(0, diag(s²)); state and reward exact
 
-    a_t    = sanitised command of step t (NaN/inf → 0)                        (6,)
-    d_t    = a_{t-n}  (0 for t < n)                  actuator delay, n = action_delay_steps
-    g_t    = g ⊙ d_t                                 actuator gain error, g per episode  (6,)
-    e_t    = clip(g_t + ε_t, ±5),  ε_t ~ N(0, σ² I)  the paper's action noise (SPEC §5.3), then the clip
-    v'     = v + (e_t,lin + w(t·dt))·dt              wind: external acceleration on the linear axes
-    obs_t+1 = [p', v', Θ', ω', p_ref] + η_{t+1}      observation noise, η ~ N(0, diag(s²)) per element
-
-* **Action noise** (``action_noise_std`` σ, m/s² and rad/s²): the paper's disturbance, drawn per step
-  and per element, added before the ±5 clip.
-* **Observation noise** (``observation_noise_std``, in the observation's units: m, m/s, rad, rad/s, m):
-  Gaussian added to the observation the agent sees, drawn per step and per element (one std for all 15
-  numbers, or 15 stds, in the order of ``OBSERVATION_LAYOUT``; :func:`state_noise_std` builds the
-  common "sensor noise on the vehicle's state, exact target" profile). The physical state, the reward,
-  the metrics and ``info["target_position"]`` stay exact.
-* **Wind** (``wind_acceleration``, m/s², constant per axis; ``wind_gust_amplitude`` A_k in m/s² and
-  ``wind_gust_frequency`` f_k in Hz, K components): an external acceleration on the linear axes,
-  ``w_i(t) = W_i + Σ_k A_k sin(2π f_k t + φ_ik)`` with phases ``φ_ik ~ U[0, 2π)`` drawn per episode and
-  per axis from the episode key (``info["disturbance"]["gust_phase"]``, shape (3, K)). It is added
-  after the actuators' ±5 clip (the air pushes regardless of what the motors can do), at the time
-  ``t·dt`` of the pre-step state.
-* **Actuator delay** (``action_delay_steps`` n ≥ 0): the executed action is the one commanded n steps
-  earlier, zeros before; ``info["disturbance"]["past_actions"]`` (n, 6) holds the last n commands,
-  oldest first (a FIFO ring: the oldest is executed now and leaves, the new command enters).
-* **Actuator gain error** (``action_gain`` g₀, one number or 6; ``action_gain_range`` r ≥ 0): the
-  executed action is ``g ⊙ command`` with ``g_i = g₀_i + u_i``, ``u_i ~ U[-r, r]`` drawn per episode
-  and per element (``r = 0``: a fixed gain); ``info["disturbance"]["action_gain"]`` (6,).
-
-Per-episode draws come from the key passed to ``reset_to`` (split off only when a disturbance needs
-it, so that the undisturbed task's keys are unchanged); per-step draws from ``info["rng"]``.
+Wind acts after the ±5 clip (the air pushes regardless of the motors); gust phases are drawn per
+episode and axis. Per-episode draws use a key split off only when needed, so the undisturbed task's
+keys are unchanged; per-step draws come from ``info["rng"]``.
 """
 from __future__ import annotations
 
@@ -66,8 +44,7 @@ def _floats(value: Any) -> tuple[float, ...] | None:
 
 
 def normalise_vector(value: Any, size: int, *, scalar_ok: bool) -> float | tuple[float, ...] | None:
-    """A config value as a float (if ``scalar_ok`` and scalar) or a ``size``-tuple of floats; ``None``
-    if it is neither (the caller reports the error). Lists (from JSON) become tuples."""
+    """A config value as a float (if ``scalar_ok`` and scalar) or a ``size``-tuple of floats, else ``None``."""
     if is_number(value, numpy=True):
         return float(value) if scalar_ok else None
     values = _floats(value)
@@ -78,13 +55,11 @@ def normalise_vector(value: Any, size: int, *, scalar_ok: bool) -> float | tuple
 
 def state_noise_std(position: float = 0.0, velocity: float = 0.0, attitude: float = 0.0,
                     angular_velocity: float = 0.0, target: float = 0.0) -> tuple[float, ...]:
-    """A 15-element ``observation_noise_std`` from one std per observation group (m, m/s, rad, rad/s,
-    m): e.g. ``state_noise_std(0.05, 0.05, 0.01, 0.01)`` is sensor noise on the vehicle's state with
-    the target (a known plan) exact."""
+    """A 15-element ``observation_noise_std`` from one std per observation group, e.g.
+    ``state_noise_std(0.05, 0.05, 0.01, 0.01)``: sensor noise on the state, the target exact."""
     return tuple(float(v) for v in np.repeat([position, velocity, attitude, angular_velocity, target], 3))
 
 
-# -- which disturbances are on (static) ---------------------------------------------------------------
 def observation_noise_on(config) -> bool:
     std = config.observation_noise_std
     return any(s > 0 for s in ((std,) if isinstance(std, float) else std))
@@ -118,8 +93,8 @@ def needs_episode_state(config) -> bool:
 
 
 def validate(config, check) -> None:
-    """Check and normalise the disturbance fields of an ``EnvConfig`` (called by its
-    ``__post_init__``; ``check(ok, field, value, allowed)`` raises the config's error)."""
+    """Check and normalise the disturbance fields of an ``EnvConfig``; ``check(ok, field, value,
+    allowed)`` raises the config's error."""
     set_ = lambda name, value: object.__setattr__(config, name, value)  # noqa: E731
 
     std = normalise_vector(config.observation_noise_std, OBSERVATION_NOISE_SIZE, scalar_ok=True)
@@ -158,7 +133,6 @@ def validate(config, check) -> None:
     set_("action_gain_range", float(r))
 
 
-# -- the math -------------------------------------------------------------------------------------------
 def reset(config, key: jax.Array) -> dict[str, jax.Array]:
     """The per-episode disturbance state ``info["disturbance"]`` (keys only for what is on)."""
     gain_key, phase_key = jax.random.split(key)
