@@ -1,23 +1,11 @@
 """One training run shared by several processes, on one machine or several: each owns a share of the seeds.
 
-Every process runs the same command (same config, seeds and output directory) with its own
-:class:`ProcessShare`; it trains only its contiguous share of the seeds (:func:`share`), in its own
-compiled program on its own devices, and writes its seeds' ``seed_<i>/`` outputs exactly as a
-one-process run would, with its checkpoints in ``checkpoints/process_<i>_of_<n>/`` (the same command
-with the same share resumes it). A seed's result does not depend on the process that trains it, nor on
-how many there are (to the float tolerance of another vmapped batch size,
-``tests/test_processes.py``).
-
-The processes can be independent, or members of one ``jax.distributed`` cluster
-(:func:`join_cluster`: JAX's coordination service, CPU collectives over gloo, the same code across
-machines or on GPU nodes). Independent, process 0 learns of the others' results through the file
-system (:func:`wait_for_outputs`, a shared output directory); in a cluster it gathers them with one
-collective (:func:`gather_outputs`), so the machines need not share a file system, and a process that
-is missing makes the others fail at start rather than wait. Either way each process compiles its own
-program over its local devices: the seeds need no communication, so a program spanning every
-process's devices would have nothing to send. Checkpoints stay one per process, each written by its
-own process alone (orbax restricted to that process, :class:`uavjax.checkpoint.Checkpointer`) with its
-SHA-256 over the bytes it holds.
+Every process runs the same command with its own :class:`ProcessShare`, trains its contiguous share
+of the seeds (:func:`share`) in its own program and writes their outputs as a one-process run would
+(checkpoints in ``checkpoints/process_<i>_of_<n>/``); a seed's result does not depend on the process.
+Independent processes learn of each other's results through a shared directory
+(:func:`wait_for_outputs`); members of a ``jax.distributed`` cluster (:func:`join_cluster`) gather them
+with one collective (:func:`gather_outputs`), and need no shared file system.
 """
 from __future__ import annotations
 
@@ -69,17 +57,12 @@ class ProcessShare:
 
 def wait_for_outputs(run_dir: str | Path, seeds: Sequence[int], since: float, timeout: float = 86400.0,
                      poll: float = 2.0) -> list[dict]:
-    """Every seed's ``run_dir/seed_<i>/metrics.json`` (in the order of ``seeds``), once each has been
-    written at or after ``since`` (a ``time.time()``; outputs of an earlier run do not count).
-
-    Raises:
-      TimeoutError: naming the seeds still missing after ``timeout`` seconds.
-    """
+    """Every seed's ``run_dir/seed_<i>/metrics.json`` (in ``seeds`` order) once each is written at or
+    after ``since`` (a ``time.time()``); ``TimeoutError`` naming the seeds missing after ``timeout`` s."""
     paths = [Path(run_dir) / f"seed_{s}" / "metrics.json" for s in seeds]
     deadline = time.monotonic() + timeout
     while True:
-        # metrics.json is written atomically, last of a seed's outputs; 1 s of slack for file systems
-        # that store modification times in whole seconds.
+        # metrics.json is written last and atomically; 1 s of slack for whole-second mtimes.
         missing = [s for s, p in zip(seeds, paths) if not (p.is_file() and p.stat().st_mtime >= since - 1)]
         if not missing:
             return [json.loads(p.read_text()) for p in paths]
@@ -90,17 +73,10 @@ def wait_for_outputs(run_dir: str | Path, seeds: Sequence[int], since: float, ti
 
 
 def join_cluster(coordinator: str, process: ProcessShare, timeout: int = 300) -> None:
-    """Make this process member ``process.index`` of a ``jax.distributed`` cluster of
-    ``process.count`` processes whose coordinator (process 0) listens at ``coordinator``
-    (``"host:port"``; process 0 binds it, the others connect to it). Call before jax computes anything.
-
-    On CPUs the collectives go over gloo (TCP), so the cluster works across machines as on one.
-
-    Raises:
-      ValueError: ``coordinator`` is not ``host:port``.
-      RuntimeError: jax has already started its backends, or (after ``timeout`` seconds) not every
-        process joined.
-    """
+    """Make this process member ``process.index`` of a ``jax.distributed`` cluster whose coordinator
+    (process 0) listens at ``coordinator`` (``"host:port"``); call before jax computes anything. CPU
+    collectives go over gloo (TCP), so it works across machines. ``ValueError`` for a bad address,
+    ``RuntimeError`` if jax has started or not every process joined within ``timeout`` s."""
     host, _, port = str(coordinator).rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ValueError(f"coordinator = {coordinator!r} is invalid: allowed host:port with a port in "
@@ -113,9 +89,8 @@ def join_cluster(coordinator: str, process: ProcessShare, timeout: int = 300) ->
 
 
 def gather_outputs(metrics: Sequence[dict]) -> list[dict]:
-    """Every process's ``metrics`` (its seeds' ``metrics.json`` contents, in its seeds' order),
-    concatenated in process order, which is seed order (:func:`share` is contiguous), on every
-    process of the cluster: one all-gather of the JSON bytes. Every process must call it."""
+    """Every process's ``metrics`` concatenated in process order, which is seed order (:func:`share`
+    is contiguous), by one all-gather of the JSON bytes; every process must call it."""
     import numpy as np
     from jax.experimental import multihost_utils
 
