@@ -1,20 +1,8 @@
 """A Gymnasium adapter of the tracking task: numpy in, numpy out, for PyTorch RL libraries (SB3 ...).
 
-:class:`UAVTrackingGymEnv` wraps the very same :class:`~uavjax.envs.uav_env.UAVTrackingEnv` (same
-dynamics, reward, observation, noise), jitted once per instance, so its numbers are those of the JAX
-environment bit for bit (``tests/test_gym.py`` checks it). One ``step`` is one compiled call plus a
-device-to-host copy (tens of µs on CPU): fine for a PyTorch learner, but for throughput use the JAX
-env in a compiled loop.
-
-Example::
-
-    from uavjax.gym import UAVTrackingGymEnv
-    env = UAVTrackingGymEnv(dt=0.1, action_noise_std=0.5)     # same overrides as make_env
-    obs, info = env.reset(seed=0)
-    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-
-The id ``"uavjax/UAVTracking-v0"`` is registered with Gymnasium (``gymnasium.make`` accepts the same
-keyword arguments); it needs no ``TimeLimit`` wrapper: the env truncates by itself.
+:class:`UAVTrackingGymEnv` jits the very same :class:`~uavjax.envs.uav_env.UAVTrackingEnv`, so its
+numbers are the JAX env's bit for bit; a step is one compiled call plus a host copy, so for throughput
+use the JAX env in a compiled loop. Registered as ``"uavjax/UAVTracking-v0"`` (it truncates by itself).
 """
 from __future__ import annotations
 
@@ -33,30 +21,14 @@ ENV_ID = "uavjax/UAVTracking-v0"
 
 
 class UAVTrackingGymEnv(gymnasium.Env):
-    """The SPEC §1–2 tracking task as a ``gymnasium.Env``.
+    """The docs/task.md §1–2 tracking task as a ``gymnasium.Env``.
 
-    * ``observation_space``: ``Box(-inf, inf, (15,), float32)``, ``[p, v, Θ, ω, p_ref(t·dt)]``
-      (roll/pitch stay in ``[-π/2, π/2]``, yaw in ``[-π, π)``).
-    * ``action_space``: ``Box(-5, 5, (6,), float32)``: linear (m/s²) then angular (rad/s²) acceleration.
-      Out-of-range actions are clipped by the dynamics, as in the JAX env; non-finite elements are
-      replaced by 0 and flagged in ``info["nonfinite_action"]``.
-    * ``step`` returns ``terminated = False`` always and ``truncated = True`` at the time limit
-      (step ``episode_steps``); the reward is ``-λ·mean_i |p_{t+1,i} - p_ref,i((t+1)·dt)|``.
-    * ``info``: ``step`` (t after the step), ``position_error`` (mean |e_p| of the step),
-      ``target_position`` and ``target_velocity`` (of the target in the observation),
-      ``position`` and ``velocity`` (p_{t}, v_{t} of the new observation), ``nonfinite_action``.
-
-    Args:
-      config: an :class:`EnvConfig`, or the name of a preset of :func:`uavjax.envs.make_env`
-        (default ``"paper"``).
-      render_mode: only ``None`` is supported (no rendering).
-      **overrides: :class:`EnvConfig` fields, as for ``make_env`` (e.g. ``dt=0.05``).
-
-    ``reset(seed=s)`` seeds ``self.np_random``; each reset draws the JAX key of the episode (start
-    state and action-noise stream) from it: ``jax.random.PRNGKey(np_random.integers(2**31))``, kept in
-    ``self.episode_key``. ``options`` may hold ``"initial_state"`` (12 numbers ``[p, v, Θ, ω]`` or a
-    :class:`UAVState`) and ``"reference_params"`` (overrides of the family's parameters) to start an
-    episode from a given state / reference (``UAVTrackingEnv.reset_to``).
+    Observation ``(15,)`` ``[p, v, Θ, ω, p_ref(t·dt)]``; action ``Box(-5, 5, (6,))`` (clipped by the
+    dynamics; non-finite elements → 0, flagged in ``info["nonfinite_action"]``). ``terminated`` is
+    always False, ``truncated`` True at the time limit. ``config`` is an :class:`EnvConfig` or a preset
+    name, ``overrides`` its fields. ``reset(seed=s)`` seeds ``np_random``, from which each episode's JAX
+    key is drawn (``self.episode_key``); ``options`` may hold ``"initial_state"`` (12 numbers or a
+    :class:`UAVState`) and ``"reference_params"`` (``UAVTrackingEnv.reset_to``).
     """
 
     metadata = {"render_modes": []}
@@ -83,7 +55,6 @@ class UAVTrackingGymEnv(gymnasium.Env):
         self.state = None          # the brax State of the JAX env
         self.episode_key = None
 
-    # -- gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
         super().reset(seed=seed)
         options = dict(options or {})
@@ -119,7 +90,6 @@ class UAVTrackingGymEnv(gymnasium.Env):
         self._host = host = jax.device_get(outputs)
         return self._obs(), float(host["reward"]), False, bool(host["done"]), self._info()
 
-    # -- pieces -----------------------------------------------------------------------------------
     def _obs(self) -> np.ndarray:
         return np.array(self._host["obs"], dtype=np.float32)
 
