@@ -1,8 +1,7 @@
-"""The UAV point-mass model of Qi et al. (2025), Section 2 and Table 1 (SPEC §1).
+"""The UAV point-mass model of Qi et al. (2025), Section 2 and Table 1 (docs/task.md §1).
 
-The state is ``x = (p, v, Θ, ω)``; the action ``a = (a_lin, a_ang)`` is a commanded linear and angular
-acceleration that the model applies directly (no gravity, no mass: the paper's equations). Everything
-here is a pure function of arrays: it jits, vmaps and differentiates.
+State ``x = (p, v, Θ, ω)``; the action ``a = (a_lin, a_ang)`` is a commanded acceleration applied
+directly (no gravity, no mass: the paper's equations). Pure functions: they jit, vmap, differentiate.
 """
 from __future__ import annotations
 
@@ -28,15 +27,9 @@ INTEGRATORS: tuple[str, ...] = ("explicit", "semi_implicit")
 
 @struct.dataclass
 class UAVState:
-    """Physical state of one vehicle (leading batch axes allowed; the last axis has size 3).
-
-    Attributes:
-      position: ``p`` in m, world frame.
-      velocity: ``v`` in m/s.
-      attitude: Euler angles ``Θ = (roll, pitch, yaw)`` in rad; roll and pitch in ``[-π/2, π/2]``,
-        yaw in ``[-π, π)``.
-      angular_velocity: ``ω`` in rad/s (Euler-angle rates, as the paper integrates them).
-    """
+    """Physical state of one vehicle (last axis 3): ``position`` p (m), ``velocity`` v (m/s),
+    ``attitude`` Θ = (roll, pitch, yaw) (rad; roll, pitch in ``[-π/2, π/2]``, yaw in ``[-π, π)``) and
+    ``angular_velocity`` ω (rad/s, Euler-angle rates as the paper integrates them)."""
 
     position: jax.Array
     velocity: jax.Array
@@ -68,12 +61,8 @@ def clip_action(action: jax.Array) -> jax.Array:
 
 
 def wrap_angle(angle: jax.Array) -> jax.Array:
-    """Wrap an angle to ``[-π, π)``.
-
-    Written as ``angle - 2π·floor((angle + π) / 2π)`` plus a one-period correction for the rounding at
-    the interval ends, rather than ``jnp.mod``: XLA lowers a floating-point remainder on CPU to a scalar
-    ``fmodf`` call per element, which cost as much as the rest of an environment step.
-    """
+    """Wrap an angle to ``[-π, π)`` as ``angle - 2π·floor((angle + π) / 2π)`` (corrected at the ends):
+    ``jnp.mod`` lowers on CPU to a scalar ``fmodf`` call per element, as costly as a whole env step."""
     two_pi = 2.0 * math.pi
     wrapped = angle - two_pi * jnp.floor((angle + math.pi) * (1.0 / two_pi))
     wrapped = jnp.where(wrapped >= math.pi, wrapped - two_pi, wrapped)
@@ -81,11 +70,8 @@ def wrap_angle(angle: jax.Array) -> jax.Array:
 
 
 def constrain_attitude(attitude: jax.Array) -> jax.Array:
-    """Clip roll and pitch to ``[-π/2, π/2]`` and wrap yaw to ``[-π, π)``.
-
-    A select on the axis index instead of slicing and re-concatenating: a concatenation along the
-    last (size-3) axis compiles on CPU to a branch per element.
-    """
+    """Clip roll and pitch to ``[-π/2, π/2]`` and wrap yaw, by a select on the axis index (a
+    concatenation along the size-3 axis compiles on CPU to a branch per element)."""
     is_tilt = jnp.arange(3) < 2
     tilt = jnp.clip(attitude, -ATTITUDE_TILT_BOUND, ATTITUDE_TILT_BOUND)
     return jnp.where(is_tilt, tilt, wrap_angle(attitude))
@@ -98,21 +84,12 @@ def step(
     integrator: Integrator = "explicit",
     external_acceleration: jax.Array | None = None,
 ) -> UAVState:
-    """Advance the vehicle by one step of length ``dt`` (SPEC §1).
+    """Advance the vehicle by one step of ``dt`` s (docs/task.md §1), then clip roll/pitch and wrap yaw.
 
-    ``explicit`` (the paper's equations and the default) moves position and attitude with the *old*
-    velocities: ``p' = p + v·dt``, ``v' = v + a_lin·dt``, ``Θ' = Θ + ω·dt``, ``ω' = ω + a_ang·dt``, so the
-    action of step t first shows in the position at step t+2. ``semi_implicit`` uses the new velocities
-    (``p' = p + v'·dt``, ``Θ' = Θ + ω'·dt``). Afterwards roll/pitch are clipped and yaw wrapped.
-
-    Args:
-      state: the current state.
-      action: ``(..., 6)`` linear then angular acceleration; clipped to ``±5`` here. It must be finite:
-        this pure function propagates NaN (the environment sanitises actions before calling it).
-      dt: step length in s.
-      integrator: ``"explicit"`` or ``"semi_implicit"``.
-      external_acceleration: optional ``(..., 3)`` linear acceleration (m/s², e.g. wind) added to the
-        *clipped* action: ``v' = v + (clip(a_lin) + w)·dt``; it is not limited by the ±5 bound.
+    ``explicit`` (the paper's): ``p' = p + v·dt``, ``v' = v + a_lin·dt``, ``Θ' = Θ + ω·dt``,
+    ``ω' = ω + a_ang·dt``, so the action of step t first moves the position at t+2; ``semi_implicit``
+    uses the new velocities. ``action`` ``(..., 6)`` is clipped to ±5 and must be finite;
+    ``external_acceleration`` ``(..., 3)`` (m/s²) is added after the clip.
     """
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
