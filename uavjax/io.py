@@ -1,15 +1,8 @@
 """Files: atomic writes, JSON, and SHA-256 digests of files, JSON data and arrays.
 
-Every result file of the library and of ``experiments/`` is written through :func:`atomic_write`:
-the bytes go to a temporary file in the same directory, which is flushed, fsynced and renamed over
-the target, and the directory is fsynced after the rename. A reader (or a crash at any moment) sees
-the old file or the new one, never half of one; a failed write (a full disk) leaves the old file and
-no temporary behind.
-
-The digests are the formats already on disk (expert files, checkpoints, sweep markers), so their
-byte layouts are part of the contract: :func:`json_digest` hashes ``json.dumps(obj, sort_keys=True,
-default=str)``; :func:`array_digest` hashes, per array, ``str(shape)`` (or ``str((dtype, shape))``)
-and its C-order bytes.
+:func:`atomic_write` writes a temporary file in the same directory, fsyncs and renames it over the
+target, then fsyncs the directory: a reader or a crash sees the old file or the new one, never half.
+The digests' byte layouts are those of files already on disk (experts, checkpoints, sweep markers).
 """
 from __future__ import annotations
 
@@ -27,12 +20,8 @@ Writer = Callable[[BinaryIO], None]
 
 
 def host_copy(x) -> np.ndarray:
-    """A numpy copy of ``x`` (a jax or numpy array) that leaves no numpy view behind on a device buffer.
-
-    ``np.asarray(jax_array)`` caches a zero-copy view on the array (on CPU); while it exists XLA cannot
-    take the buffer over when it is donated and copies it instead, so saving a checkpoint would undo
-    the memory saving of donation. Copying from a temporary single-device view avoids that.
-    """
+    """A numpy copy of ``x`` that leaves no zero-copy numpy view cached on a device buffer (with one,
+    XLA copies a donated buffer instead of taking it over, undoing the memory saving of donation)."""
     shards = getattr(x, "addressable_shards", None)  # a jax.Array (this module does not import jax)
     if shards is not None and len(shards) == 1 and x.is_fully_addressable:
         return np.array(x.addressable_data(0), copy=True)
@@ -40,12 +29,8 @@ def host_copy(x) -> np.ndarray:
 
 
 def atomic_write(path: str | os.PathLike, data: bytes | str | Writer) -> Path:
-    """Replace ``path`` by ``data`` at once (see the module docstring) and return the path.
-
-    ``data`` is bytes, text (UTF-8, written as given: no newline translation) or a function that
-    writes into the binary file object it is passed (e.g. ``lambda f: np.savez(f, **arrays)``).
-    The parent directory must exist.
-    """
+    """Replace ``path`` (its parent must exist) atomically by ``data``: bytes, text (UTF-8, no newline
+    translation) or a function writing into the binary file it is passed; returns the path."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # per process: two writers never share it
     try:
@@ -66,8 +51,7 @@ def atomic_write(path: str | os.PathLike, data: bytes | str | Writer) -> Path:
 
 
 def _fsync_directory(directory: Path) -> None:
-    """Make a rename in ``directory`` durable (best effort: not every platform or file system lets
-    a directory be opened and synced)."""
+    """Make a rename in ``directory`` durable (best effort: not every file system allows it)."""
     try:
         fd = os.open(directory, os.O_RDONLY)
     except OSError:
@@ -82,8 +66,7 @@ def _fsync_directory(directory: Path) -> None:
 
 class atomic_text:
     """``with atomic_text(path) as f:`` text written to ``f`` (a ``StringIO`` without newline
-    translation, as :mod:`csv` wants) replaces ``path`` atomically when the block ends without an
-    error; after an error ``path`` is untouched."""
+    translation, for :mod:`csv`) replaces ``path`` atomically if the block raises nothing."""
 
     def __init__(self, path: str | os.PathLike):
         self.path, self.buffer = Path(path), _io.StringIO(newline="")
@@ -97,9 +80,8 @@ class atomic_text:
 
 
 def to_jsonable(obj: Any) -> Any:
-    """``obj`` with numpy (and jax) scalars/arrays as Python numbers/lists and tuples as lists
-    (exact for float32: a float32 is exactly representable as a Python float, and ``repr``
-    round-trips)."""
+    """``obj`` with numpy/jax scalars and arrays as Python numbers and lists, tuples as lists (exact
+    for float32)."""
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -112,8 +94,7 @@ def to_jsonable(obj: Any) -> Any:
 
 
 def write_json(path: str | os.PathLike, obj: Any, *, indent: int | None = 1, mkdir: bool = True) -> Path:
-    """Write ``obj`` (after :func:`to_jsonable`) as JSON to ``path`` atomically; ``mkdir`` creates
-    the parent directories."""
+    """Write ``obj`` (:func:`to_jsonable`) as JSON to ``path`` atomically (``mkdir``: parents too)."""
     path = Path(path)
     if mkdir:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -121,8 +102,7 @@ def write_json(path: str | os.PathLike, obj: Any, *, indent: int | None = 1, mkd
 
 
 def read_json(path: str | os.PathLike) -> Any | None:
-    """The JSON data of ``path``, or ``None`` if it is missing or not readable JSON (a marker that
-    cannot be read is one that is not there)."""
+    """The JSON data of ``path``, or ``None`` if missing or unreadable (such a marker is not there)."""
     try:
         return json.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
@@ -144,8 +124,7 @@ def file_digest(path: str | os.PathLike) -> str:
 
 
 def json_digest(obj: Any) -> str:
-    """SHA-256 (hex) of ``json.dumps(obj, sort_keys=True, default=str)``: a digest of JSON-able
-    data that does not depend on the order of dict keys."""
+    """SHA-256 (hex) of ``json.dumps(obj, sort_keys=True, default=str)``."""
     return bytes_digest(json.dumps(obj, sort_keys=True, default=str).encode())
 
 
