@@ -1,11 +1,6 @@
-"""The tasks a learner can be trained on, and what the learning code needs to know of each.
-
-A *task* is an environment family with its config type: ``paper`` (the paper's double integrator,
-:class:`~uavjax.envs.uav_env.EnvConfig`) and ``quadrotor`` (the rigid-body quadrotor,
-:class:`~uavjax.envs.quadrotor_config.QuadrotorConfig`). The trainer, the networks, the experts and
-the saved policies ask the :class:`Task` of their env config (:func:`task_of`) for the sizes, the
-action bound and the input scaling, so that nothing above the env layer names an env class. A new
-task is one more entry of :data:`TASKS`.
+"""The tasks a learner can be trained on (``paper``, ``quadrotor``), and what the learning code needs
+to know of each: the trainer, networks, experts and policies ask :func:`task_of` their env config, so
+nothing above the env layer names an env class. A new task is one more entry of :data:`TASKS`.
 """
 from __future__ import annotations
 
@@ -21,24 +16,11 @@ from uavjax.errors import ConfigError
 
 @dataclasses.dataclass(frozen=True)
 class Task:
-    """What is fixed per environment family.
-
-    Attributes:
-      name: the task's name (``TrainConfig.to_dict`` stores it beside a non-paper env).
-      config_type, env_type: the config class and the brax ``Env`` built from it.
-      action_size, action_bound: actions are ``action_size`` numbers in ``[-bound, bound]``.
-      observation_size, actor_observation_size: ``config -> int``: the stored observation (what the
-        critic may read) and its leading part an actor reads.
-      input_scale: ``config -> tuple | None``: per-element typical magnitudes of the actor's
-        observation for the networks to divide by; ``None``: the paper's frame features
-        (:func:`uavjax.networks.frame_features`).
-      expert_starts: ``initial_state`` values expert episodes are collected from, in equal shares.
-      expert_noise: the default std of the Gaussian execution noise of expert collection (action units).
-      without_action_noise: ``config -> config`` with the env's own action noise off (expert collection).
-      can_terminate: whether an episode can end before its time limit (a crash: ``done`` with
-        ``info["truncation"] = 0``); the trainer then restarts such envs within a round and
-        evaluations hold the state after the end.
-    """
+    """What is fixed per environment family: sizes (``observation_size`` is what the critic may read,
+    ``actor_observation_size`` its leading part), the action bound, ``input_scale`` (typical magnitudes
+    for the networks to divide by; ``None``: the paper's frame features), the ``expert_starts`` and
+    default ``expert_noise`` of expert collection, and ``can_terminate`` (an episode can crash before
+    its time limit: the trainer then restarts such envs within a round)."""
 
     name: str
     config_type: type
@@ -72,9 +54,7 @@ TASKS: dict[str, Task] = {
         name="quadrotor", config_type=QuadrotorConfig, env_type=quad.QuadrotorEnv,
         action_size=quad.ACTION_SIZE, action_bound=1.0, observation_size=_quadrotor_observation_size,
         actor_observation_size=quad.actor_observation_size, input_scale=quad.observation_scale,
-        # On the reference, and perturbed around it (the states a slightly wrong student visits);
-        # noise 0.4 so that the data holds Lee's answer to large errors too (with 0.05 the clone
-        # crashed on 28 of 64 randomised agile figure-8s, with 0.4 on none: docs/quadrotor.md).
+        # Noise 0.4 so that the data hold Lee's answer to large errors too (0.05: clones crashed).
         expert_starts=("reference", "random"), expert_noise=0.4, without_action_noise=lambda c: c,
         can_terminate=True),
 }

@@ -1,22 +1,10 @@
 """The evaluation matrix: policies × references × disturbances.
 
-* **Rows**: every saved policy of a run (figures: mean ± sample standard deviation over an
-  algorithm's seeds), the observation-only and the oracle PD controller
-  (:func:`uavjax.control.pd_controller`) and the optimal-control limit
-  (:func:`uavjax.limit.optimal_control_limit`: L1 optimum for MAE, L2 optimum for RMSE). The limit is
-  the **noise-free limit for the reference**, from rest, without any disturbance: the same figure in
-  every disturbance column.
-* **References**: every family of :data:`uavjax.envs.reference_distribution.MIXTURE_MEMBERS` with its
-  default parameters and with the held-out ``validation`` and ``test`` parameters of
-  :data:`~uavjax.envs.reference_distribution.EVALUATION_REFERENCES`.
-* **Disturbances** (:data:`DISTURBANCES`): none, the paper's action noise σ 0.5, observation noise,
-  wind (constant + a gust), a one-step actuator delay, an actuator gain error drawn per episode.
-  Random ones are averaged over ``noise_seeds`` episodes (the one key convention,
-  :func:`uavjax.evaluation.episode_keys`); deterministic ones run one episode.
-
-Every episode starts at rest, at the run's training ``dt``, episode length and integrator. The
-references run through the ``mixture`` family, so one compiled program per (policy network,
-disturbance) evaluates every reference, seed and noise episode at once.
+Rows: every saved policy of a run (mean ± sample std over seeds), the observation-only and oracle PD
+controllers and the optimal-control limit (noise-free, from rest: the same figure in every column).
+References: every mixture family at its default, ``validation`` and ``test`` parameters. Columns:
+:data:`DISTURBANCES`, random ones averaged over ``noise_seeds`` episodes. Episodes start at rest at the
+training ``dt``; one compiled program per (network, disturbance) covers every reference and seed.
 """
 from __future__ import annotations
 
@@ -35,10 +23,8 @@ from uavjax.suite.runs import seed_number
 
 @dataclasses.dataclass(frozen=True)
 class Disturbance:
-    """One column of the matrix: EnvConfig ``overrides`` on the base task, and optionally ``wrap``, a
-    function of the environment that returns it wrapped (an :class:`~uavjax.envs.ActionWrapper`
-    subclass, for a disturbance that is not an EnvConfig field); ``randomised``: the wrapper draws
-    from the episode's key (then several noise episodes are averaged)."""
+    """One column: EnvConfig ``overrides`` on the base task and optionally ``wrap(env)`` (an
+    :class:`~uavjax.envs.ActionWrapper`; ``randomised``: it draws from the episode's key)."""
 
     name: str
     label: str
@@ -65,9 +51,8 @@ DISTURBANCES: dict[str, Disturbance] = {d.name: d for d in (
     Disturbance("delay_1", "delay 1 step", {"action_delay_steps": 1}),
     Disturbance("gain_error", "gain 1 ± 0.2", {"action_gain": 1.0, "action_gain_range": 0.2}),
 )}
-"""The matrix's disturbances (units: m/s², m, m/s, rad, rad/s, Hz; see :mod:`uavjax.envs.disturbances`).
-Observation noise is sensor noise on the vehicle's state (position and velocity std 0.02, attitude
-and angular velocity 0.005); the target, a known plan, is seen exactly."""
+"""The matrix's disturbances (:mod:`uavjax.envs.disturbances`); observation noise is on the vehicle's
+state only, the target (a known plan) is seen exactly."""
 
 FIGURES: tuple[str, ...] = ("position_mae", "position_rmse", "velocity_mae", "velocity_rmse")
 
