@@ -1,10 +1,6 @@
-"""The output directory of a training run: writable, and not holding another run.
-
-:func:`check_output_dir` proves that a file can be written (before anything is compiled);
-:func:`check_run_dir` refuses a directory that holds a run of another config or other seeds (what
-:func:`uavjax.runner.run_training` refuses without ``overwrite``); :func:`prepare_run_dir` clears it
-when asked to.
-"""
+"""The output directory of a training run: writable (:func:`check_output_dir`, before anything is
+compiled) and not holding another run (:func:`check_run_dir`; :func:`prepare_run_dir` clears it when
+asked to)."""
 from __future__ import annotations
 
 import contextlib
@@ -29,7 +25,6 @@ class OutputError(OSError):
 
 
 
-# -- checks -----------------------------------------------------------------------------------
 def check_output_dir(path: str | Path) -> Path:
     """Create ``path`` (with its parents) and prove that a file can be written there, or raise
     :class:`OutputError` naming it: called before anything is compiled or trained."""
@@ -49,14 +44,12 @@ def check_output_dir(path: str | Path) -> Path:
 
 
 def _output_dirs(run_dir: Path) -> list[Path]:
-    """The ``seed_*`` output directories under ``run_dir``: its own, and those of grid points
-    (``<run id>/seed_*``)."""
+    """The ``seed_*`` output directories under ``run_dir``, grid points' (``<run id>/seed_*``) too."""
     return sorted(run_dir.glob("seed_*")) + sorted(run_dir.glob("*/seed_*"))
 
 
 def _foreign_outputs(run_dir: Path, config: TrainConfig, grid: list | None = None) -> ConfigMismatchError | None:
-    """The error for the first saved policy under ``run_dir`` trained with another config (a grid
-    point's: that point's config) or of another grid (or none), if any."""
+    """The error for the first saved policy under ``run_dir`` of another config or grid, if any."""
     points = {None: config} if grid is None else dict(zip(Grid(grid).run_ids, Grid(grid).configs(config)))
     for meta_path in [d / "policy" / "policy.json" for d in _output_dirs(run_dir)]:
         run_id = None if meta_path.parents[2] == run_dir else meta_path.parents[2].name
@@ -96,19 +89,16 @@ def _refusal(run_dir: Path, mismatch: ConfigMismatchError) -> ConfigMismatchErro
 
 
 def checkpoint_dir(run_dir: str | Path, process: ProcessShare | None = None) -> Path:
-    """Where a run's checkpoints go: ``run_dir/checkpoints``, or, for one process of a run shared by
-    several (:mod:`uavjax.processes`), its ``run_dir/checkpoints/process_<i>_of_<n>``."""
+    """``run_dir/checkpoints``, or ``run_dir/checkpoints/process_<i>_of_<n>`` for one process of several."""
     base = Path(run_dir) / "checkpoints"
     return base if process is None or process.count == 1 else base / process.checkpoint_subdir
 
 
 def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequence[int],
                   name: str | None = None, grid=None, process: ProcessShare | None = None) -> None:
-    """Raise :class:`~uavjax.checkpoint.ConfigMismatchError` if ``out_dir/<name>/`` (default name:
-    the algorithm) holds a run of another config or other seeds (what :func:`run_training` refuses
-    without ``overwrite``); for a command line to call before it collects expert data or compiles.
-    ``grid``: the run's hyperparameter grid (:func:`uavjax.grid.as_grid` forms); ``process``: this
-    process's share of a run shared by several (its checkpoints are checked). Creates nothing."""
+    """Raise :class:`ConfigMismatchError` if ``out_dir/<name>/`` holds another run (what
+    :func:`run_training` refuses without ``overwrite``), for a command line to call before collecting
+    expert data or compiling; ``grid`` and ``process`` as for :func:`run_training`. Creates nothing."""
     grid = as_grid(grid)
     grid = None if grid is None else grid.to_json()
     run_dir = Path(out_dir) / (name or config.algorithm)
@@ -147,8 +137,7 @@ def prepare_run_dir(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, seed
         ckpt.delete_all()
 
 def process_seeds(seeds: int | Sequence[int], process: ProcessShare | None = None) -> tuple[int, ...]:
-    """The seeds this process trains: all of them (normalised), or its share of a run shared by
-    several processes (:mod:`uavjax.processes`)."""
+    """The seeds this process trains: all of them (normalised), or its share (:mod:`uavjax.processes`)."""
     seeds = normalise_seeds(seeds)
     return seeds if process is None else process.seeds(seeds)
 

@@ -1,10 +1,6 @@
-"""The rows of an evaluation: every saved policy (mean ± std over its seeds), the two PD controllers
-and the optimal-control limit, on one :class:`~uavjax.suite.conditions.Condition`.
-
-Each policy row is one compiled program for all seeds of an algorithm and all noise episodes
-(:func:`uavjax.evaluation.evaluate_episodes` vmapped over the stacked parameters), compiled without
-XLA's optimisation passes: the programs run for milliseconds (measured: half the compile time;
-figures equal to ~1e-8).
+"""The rows of an evaluation on one :class:`~uavjax.suite.conditions.Condition`: every saved policy
+(mean ± std over its seeds, one program per algorithm, compiled without XLA's optimisation passes
+since it runs for milliseconds), the two PD controllers and the optimal-control limit.
 """
 from __future__ import annotations
 
@@ -41,7 +37,6 @@ def _compiled(fn, *args):
     return jax.jit(fn).lower(*args).compile(EVAL_COMPILER_OPTIONS)
 
 
-# -- statistics -----------------------------------------------------------------------------------
 def leaves_mean(trees: list[dict]) -> dict:
     return _combine(trees, lambda v: float(np.mean(v)))
 
@@ -71,7 +66,6 @@ def median_seed_index(per_seed: list[dict]) -> int:
     return int(order[(len(values) - 1) // 2])
 
 
-# -- the rows -------------------------------------------------------------------------------------
 def _episode_arrays(ep) -> dict[str, np.ndarray]:
     return {"position": np.asarray(ep.position), "velocity": np.asarray(ep.velocity),
             "target_position": np.asarray(ep.target_position),
@@ -79,12 +73,8 @@ def _episode_arrays(ep) -> dict[str, np.ndarray]:
 
 
 def evaluate_policies(policies: Sequence, condition: Condition):
-    """Policies of one network (e.g. the seeds of an algorithm: :class:`~uavjax.policy.Policy`
-    objects) on ``condition`` in one compiled program.
-
-    Returns ``(per_seed, episodes)``: per policy the metrics averaged over the noise episodes, and
-    the arrays of the first noise episode of every policy ``[S, N, 3]``.
-    """
+    """Policies of one network (e.g. an algorithm's seeds) on ``condition`` in one compiled program:
+    ``(per_seed metrics averaged over noise episodes, first noise episode's arrays [S, N, 3])``."""
     import jax
     import jax.numpy as jnp
 
@@ -117,8 +107,7 @@ def evaluate_algorithm(policy_dirs: Sequence[Path], condition: Condition):
 
 
 def evaluate_controller(condition: Condition, init, apply):
-    """A functional controller ``(init, apply)`` on ``condition``: metrics averaged over the noise
-    episodes and the arrays of the first episode ``[N, 3]``."""
+    """``(init, apply)`` on ``condition``: metrics averaged over noise episodes, first episode's arrays."""
     import jax
 
     from uavjax import evaluation
@@ -136,8 +125,7 @@ def evaluate_controller(condition: Condition, init, apply):
 
 
 def evaluate_pd(condition: Condition, mode: str):
-    """The PD controller (``mode``, built for the condition's ``dt``) on ``condition``
-    (:func:`evaluate_controller`)."""
+    """The PD controller (``mode``, built for the condition's ``dt``) on ``condition``."""
     from uavjax import control
 
     return evaluate_controller(condition, *control.pd_controller(condition.env, mode=mode))
@@ -147,8 +135,7 @@ _LIMITS: dict[EnvConfig, tuple] = {}
 
 
 def evaluate_limit(condition: Condition):
-    """The optimal-control limit of the condition's disturbance-free task: the position MAE of the L1
-    optimum and the RMSE of the L2 optimum; arrays of the L1 optimum (memoised per task)."""
+    """The limit of the condition's disturbance-free task (MAE: L1 optimum, RMSE: L2; L1 arrays)."""
     return solve_limit(condition.env.without_disturbances())
 
 
@@ -168,10 +155,9 @@ def solve_limit(env: EnvConfig):
 
 def evaluate_condition(run_dir: str | Path, condition: Condition, selection: Sequence[str] | None = None,
                        *, force: bool = False, log: Callable[[str], None] = print) -> tuple[dict, Path]:
-    """Evaluate every policy of ``run_dir`` and the reference rows on ``condition``; write (or reuse,
-    when the condition and the policy files are unchanged and ``force`` is off)
-    ``run_dir/eval/<condition.name>/metrics.json`` and ``episodes.npz``. Returns the metrics dict
-    and that directory."""
+    """Evaluate every policy of ``run_dir`` and the reference rows on ``condition`` into
+    ``run_dir/eval/<condition.name>/`` (``metrics.json``, ``episodes.npz``), reused while the condition
+    and policy files are unchanged unless ``force``. Returns the metrics dict and that directory."""
     run_dir = Path(run_dir)
     policies = discover_policies(run_dir, selection)
     out = run_dir / "eval" / condition.name
@@ -216,8 +202,7 @@ def evaluate_condition(run_dir: str | Path, condition: Condition, selection: Seq
 
 
 def load_episodes(out: str | Path) -> dict[str, dict[str, np.ndarray]]:
-    """``{row: {"position"|"velocity"|"target_position"|"target_velocity": [N, 3]}}`` of an
-    evaluation directory."""
+    """``{row: {"position"|"velocity"|"target_position"|"target_velocity": [N, 3]}}`` of ``out``."""
     with np.load(Path(out) / "episodes.npz") as f:
         flat = {k: f[k] for k in f.files}
     rows: dict[str, dict[str, np.ndarray]] = {}
