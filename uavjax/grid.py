@@ -1,20 +1,10 @@
-"""Hyperparameter grids: several values of the :class:`~uavjax.config.Hyperparams` fields trained as
-one compiled program.
+"""Hyperparameter grids: several values of the :class:`~uavjax.config.Hyperparams` fields (:data:`GRIDDABLE`)
+trained as one compiled program.
 
-A :class:`Grid` holds axes ``(field, values)``; its points are every combination (the first axis
-varies slowest). The runs of a grid are ``point × seed`` (every point trains the same seeds: common
-random numbers), ONE run axis of the vmapped training program of the base config: the points differ
-only in the array leaves of ``TrainState.hp``, so nothing is compiled per point.
-
-Only the :class:`Hyperparams` fields (:data:`GRIDDABLE`) can be gridded; every other
-:class:`~uavjax.config.TrainConfig` field fixes the compiled program's shape and is refused. A point
-is ``base.replace(**values)``, validated like any config (a bad value is the field's
-:class:`~uavjax.errors.ConfigError`); it must also keep the program's static choices (``per_env_noise``:
-``exploration_noise_min < exploration_noise``) and differ from the other points in what it trains.
-
-A run's directory name (:meth:`Grid.run_id`) names its values, ``actor_lr=0.0001,gamma=0.95``
-(``repr`` of each float: exact and short; only letters, digits and ``._=,+-``, safe on every common
-file system).
+A :class:`Grid`'s points are every combination of its axes (the first varying slowest); its runs,
+``point × seed`` (common random numbers), are one run axis of the base config's vmapped program,
+differing only in ``TrainState.hp``. Other fields fix the program's shape and are refused. A point's
+directory name (:meth:`Grid.run_id`) is ``actor_lr=0.0001,gamma=0.95`` (file-system safe).
 """
 from __future__ import annotations
 
@@ -32,7 +22,7 @@ from uavjax.config import Hyperparams, TrainConfig
 from uavjax.errors import ConfigError
 
 GRIDDABLE: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Hyperparams))
-# What :mod:`uavjax.grid_report` writes beside the points' directories (an overwrite removes them).
+# Written by uavjax.grid_report beside the points' directories (an overwrite removes them).
 RANKING_MD, RANKING_JSON, PLOT = "grid_ranking.md", "grid_ranking.json", "grid_eval_mae.png"
 REPORT_FILES: tuple[str, ...] = (RANKING_MD, RANKING_JSON, PLOT)
 
@@ -100,7 +90,6 @@ class Grid:
             axes.append((name, tuple(values)))
         return cls(tuple(axes))
 
-    # -- points -------------------------------------------------------------------------------------
     @property
     def fields(self) -> tuple[str, ...]:
         return tuple(name for name, _ in self.axes)
@@ -126,11 +115,9 @@ class Grid:
         """``[[field, [values...]], ...]``: what a checkpoint records (and compares on resume)."""
         return [[name, list(values)] for name, values in self.axes]
 
-    # -- configs ------------------------------------------------------------------------------------
     def configs(self, base: TrainConfig) -> list[TrainConfig]:
-        """Each point's config ``base.replace(**point)``; refuses (:class:`ConfigError`) a point with
-        an invalid value (the field's own error), one that changes the compiled program (another
-        ``per_env_noise``) and two points that train identically (a field without effect here)."""
+        """Each point's ``base.replace(**point)``; a :class:`ConfigError` for an invalid value, a point
+        that changes the compiled program and two points that train identically."""
         base_dict = _comparable(base)
         out, trained = [], {}
         for point in self.points:

@@ -1,8 +1,6 @@
 """Evaluation conditions: a task (always from rest), its noise seeds and what the paper calls it.
 
-The one key convention of every evaluation: episode ``j`` of a condition runs from
-``PRNGKey(noise_seeds[j])`` (:func:`uavjax.evaluation.episode_keys`); a condition without noise runs
-one episode, seed 0.
+Episode ``j`` of a condition runs from ``PRNGKey(noise_seeds[j])`` (:func:`uavjax.evaluation.episode_keys`).
 """
 from __future__ import annotations
 
@@ -19,10 +17,8 @@ DEFAULT_NOISE_SEEDS = 5
 
 @dataclasses.dataclass(frozen=True)
 class Condition:
-    """One evaluation task: the env (always from rest), the noise keys and what the paper calls it.
+    """One evaluation task: the env (from rest), the noise keys and what the paper calls it.
 
-    ``paper_key`` is ``"no_disturbance"``/``"disturbance"`` when the condition is one of the paper's
-    tables (spiral with its parameters, dt 0.1, 200 steps, σ 0 or 0.5), else ``None``.
     ``tell_policy_dt``: at another dt than the training one, the policies run with
     :meth:`~uavjax.policy.Policy.at_dt` (a controller knows its sample time).
     """
@@ -45,14 +41,13 @@ class Condition:
 
 
 def normal_condition(d: dict) -> dict:
-    """A stored condition dict as the current code writes it (``ValueError``/``TypeError`` if it no
-    longer fits EnvConfig)."""
+    """A stored condition dict as the current code writes it (``ValueError``/``TypeError`` if stale)."""
     return {**d, "env": EnvConfig.from_dict(d["env"]).to_dict()}
 
 
 def paper_key(env: EnvConfig) -> str | None:
-    """The paper's name of ``env``'s condition, if its tables have one (fields that do not change the
-    tracking task from rest — the reward scale, the integrator, the random-start ranges — aside)."""
+    """``"no_disturbance"``/``"disturbance"`` if ``env`` is one of the paper's tables (fields that do
+    not change tracking from rest aside), else ``None``."""
     default = EnvConfig()
     normal = env.replace(action_noise_std=0.0, reward_scale=default.reward_scale,
                          integrator=default.integrator,
@@ -76,8 +71,8 @@ _SHORT_NAMES = {"action_noise_std": "noise", "reward_scale": "lambda", "episode_
 
 
 def condition_name(env: EnvConfig, base: EnvConfig) -> str:
-    """A directory name for ``env``: trajectory and dt always, then every other field that differs
-    from ``base`` (the training task at rest without noise), except a duration-keeping step count."""
+    """A directory name for ``env``: trajectory and dt, then every other field that differs from
+    ``base``, except a duration-keeping step count."""
     parts = [env.trajectory, f"dt{env.dt:g}"]
     if env.trajectory_params:
         parts.append("-".join(f"{k}{v:g}" for k, v in env.trajectory_params))
@@ -107,7 +102,7 @@ def steps_for_duration(base: EnvConfig, dt: float) -> int:
 
 def paper_conditions(train_env: EnvConfig, noise_std: float = 0.5, noise_seeds: int = DEFAULT_NOISE_SEEDS,
                      generalisation_dt: float = 0.05) -> list[Condition]:
-    """SPEC §5 Experiments 2–4 on the training task ``train_env`` (from rest)."""
+    """docs/task.md §5 Experiments 2–4 on the training task ``train_env`` (from rest)."""
     base = train_env.evaluation_config()
     dt_env = base.replace(dt=generalisation_dt, episode_steps=steps_for_duration(base, generalisation_dt))
     return [
@@ -125,13 +120,11 @@ def paper_conditions(train_env: EnvConfig, noise_std: float = 0.5, noise_seeds: 
 
 def condition(base: EnvConfig, overrides: Mapping[str, Any] | None = None, *, noise_seeds: int | None = None,
               tell_policy_dt: bool = True, name: str | None = None) -> Condition:
-    """The evaluation condition of the training task ``base`` with EnvConfig ``overrides``.
+    """The evaluation condition of the training task ``base`` with EnvConfig ``overrides``, from rest.
 
-    The start is always at rest; a field not given keeps ``base``'s value, except that another
-    ``trajectory`` drops ``base``'s reference parameters and another ``dt`` keeps the episode's
-    duration unless ``episode_steps`` is given. With a random disturbance the figures are averaged
-    over ``noise_seeds`` episodes (default :data:`DEFAULT_NOISE_SEEDS`; keys ``PRNGKey(0 … n-1)``).
-    ``name`` (a directory name) defaults to :func:`condition_name`.
+    Another ``trajectory`` drops ``base``'s reference parameters; another ``dt`` keeps the episode's
+    duration unless ``episode_steps`` is given. Random disturbances average ``noise_seeds`` episodes
+    (default :data:`DEFAULT_NOISE_SEEDS`); ``name`` defaults to :func:`condition_name`.
     """
     base = base.evaluation_config()
     given = dict(overrides or {})
