@@ -1,6 +1,5 @@
-"""The compiled programs of a run: ``init``, ``pretrain`` and ``run_chunk`` of
-:func:`uavjax.trainer.make_train`, vmapped over seeds (split over the local devices when there are
-several), compiled once per (config, number of seeds, expert shapes) and kept for the process."""
+"""The compiled programs of a run (``init``, ``pretrain``, ``run_chunk`` of :func:`uavjax.trainer.make_train`),
+vmapped over seeds, split over the local devices, compiled once per (config, seeds, expert shapes)."""
 from __future__ import annotations
 
 import concurrent.futures
@@ -20,12 +19,8 @@ from uavjax.trainer import make_train
 
 
 def seed_sharding(num_seeds: int) -> jax.sharding.NamedSharding | None:
-    """The seed axis split over the local devices, or ``None`` (one device).
-
-    The seeds are independent: with several local devices (on a CPU, XLA's
-    --xla_force_host_platform_device_count, which the command lines set to the core count) each takes
-    an equal share of them, and XLA partitions the vmapped program with no communication. The share
-    must be equal, so the largest divisor of ``num_seeds`` not above the device count is used."""
+    """The seed axis split over the local devices (the largest divisor of ``num_seeds`` not above their
+    count: the seeds are independent, so XLA partitions with no communication), or ``None``."""
     devices = jax.local_devices()
     d = max(n for n in range(1, min(len(devices), num_seeds) + 1) if num_seeds % n == 0)
     if d == 1:
@@ -64,8 +59,7 @@ class _Programs:
         return jax.device_put(state, self.sharding)
 
     def state_shape(self):
-        """The abstract (shape/dtype) train state of all seeds, as the vmapped init would build it
-        (traced once, then kept: the restore target and the compile both need it)."""
+        """The abstract train state of all seeds (traced once: the restore target and the compile need it)."""
         if self.abstract_state is None:
             keys = jax.ShapeDtypeStruct((self.num_seeds, 2), jnp.uint32)
             shape = jax.eval_shape(jax.vmap(self.trainer.init, in_axes=(0, None)), keys,
@@ -85,16 +79,11 @@ class _Programs:
         start = time.perf_counter()
         state_shape = self.state_shape()
         chunk_index = jax.ShapeDtypeStruct((), jnp.int32)
-        # The three compilations are independent and XLA compiles outside the GIL: on 2 cores, doing
-        # them side by side saves about a third of the wall time. The seeds' initial states come from
-        # the single-seed init, stacked: the same values as the vmapped init (a test checks), at a
-        # quarter of its compile time.
-        # Split over devices, every output (state and logs) keeps the seed axis split the same way:
-        # left to XLA, a replicated output (pretrain's fresh optimiser moments) would not fit the
-        # chunk program's input.
+        # Independent compilations run side by side (XLA compiles outside the GIL). Initial states come
+        # from the single-seed init, stacked: the same values at a fraction of the compile time. Every
+        # output keeps the seed axis's sharding, or pretrain's replicated outputs would not fit chunk.
         sharded = {} if self.sharding is None else {"out_shardings": self.sharding}
         with concurrent.futures.ThreadPoolExecutor(4) as pool:
-            # BC agents: the cloned actors are evaluated once, before the online phase (their start).
             evaluate = (pool.submit(lambda: jax.jit(jax.vmap(trainer.evaluate))
                                     .lower(state_shape.agent.actor).compile())
                         if trainer.config.uses_bc and trainer.config.bc_steps else None)

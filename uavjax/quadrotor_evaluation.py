@@ -1,11 +1,8 @@
 """Scores of a policy on the quadrotor task: episodes as one ``lax.scan``, crashes counted.
 
-Same post-step pairs as SPEC §4 (``e_p(t) = p_{t+1} - p_ref((t+1)·dt)``, t = 0 … N-1); per axis
-``MAE = mean_t |e|`` and ``RMSE = sqrt(mean_t e²)``, "overall" the mean of the three axes. An episode
-*crashes* when the environment terminates it (position error above the bound or below the ground).
-The environment is not reset after a crash (the vehicle goes on falling), so a crashed episode's errors
-mean nothing: :func:`evaluate` averages the errors over the episodes that did not crash and reports
-the crashes beside them.
+Errors are the docs/task.md §4 post-step pairs (per-axis MAE and RMSE, "overall" the axis mean). A
+crashed episode (terminated by the env, which then keeps falling) has meaningless errors, so
+:func:`evaluate` averages them over the episodes that did not crash and reports the crashes beside.
 """
 from __future__ import annotations
 
@@ -35,8 +32,7 @@ class QuadEpisode(NamedTuple):
 
 def rollout(env: Env, init: PolicyInit, apply: PolicyApply, key: jax.Array,
             num_steps: int | None = None, state=None) -> QuadEpisode:
-    """Run one episode of ``env`` under the policy from ``env.reset(key)`` (or from ``state``);
-    pure and jittable."""
+    """One episode of ``env`` under the policy from ``env.reset(key)`` (or ``state``); jittable."""
     num_steps = env.config.episode_steps if num_steps is None else num_steps
     state = env.reset(key) if state is None else state
     carry = init(state.obs)
@@ -55,9 +51,8 @@ def rollout(env: Env, init: PolicyInit, apply: PolicyApply, key: jax.Array,
 
 
 def episode_scores(episode: QuadEpisode) -> dict:
-    """Per episode: the SPEC §4 metrics (:func:`uavjax.metrics.tracking_metrics`), ``crashed``
-    (1.0 if any step terminated), ``crash_step`` (the first such step, N if none) and ``return``
-    (the sum of rewards up to and including the first termination)."""
+    """Per episode: the docs/task.md §4 metrics, ``crashed`` (1.0 if any step terminated),
+    ``crash_step`` (the first, N if none) and ``return`` up to and including it."""
     out = metrics_lib.tracking_metrics(episode.position, episode.velocity,
                                        episode.target_position, episode.target_velocity)
     crashed = jnp.max(episode.crashed, axis=-1)
@@ -72,13 +67,9 @@ def episode_scores(episode: QuadEpisode) -> dict:
 
 def evaluate(env: Env, init: PolicyInit, apply: PolicyApply, *, num_episodes: int = 1, seed: int = 0,
              num_steps: int | None = None) -> dict[str, Any]:
-    """Scores of ``(init, apply)`` on ``env`` over ``num_episodes`` (keys split from ``seed``; they
-    differ where the env draws: parameters, references, starts, noise), in one compiled program.
-
-    Returns ``{"position": {"rmse"|"mae": {"x","y","z","overall"}}, "velocity": ..., "return": float,
-    "crashes": int, "episodes": int, "crash_steps": [...]}`` with the error figures averaged over the
-    episodes that did not crash (NaN if every one crashed) and ``return`` over all episodes.
-    """
+    """Scores of ``(init, apply)`` on ``env`` over ``num_episodes`` (keys split from ``seed``) in one
+    program: ``{"position", "velocity"}`` errors averaged over the episodes that did not crash (NaN if
+    none), ``return`` over all, ``crashes``, ``episodes`` and ``crash_steps``."""
     keys = jax.random.split(jax.random.key(seed), num_episodes)
 
     @jax.jit
@@ -105,13 +96,9 @@ def _summary(scores, num_episodes: int) -> dict[str, Any]:
 
 def evaluate_references(env, policy, references: Mapping[str, Any], *, num_episodes: int = 1,
                         seed: int = 0, num_steps: int | None = None) -> dict[str, dict[str, Any]]:
-    """:func:`evaluate` on each of several references in one compiled program.
-
-    ``env`` must read its reference from the state (``reference_distribution="train"``): each
-    episode starts with ``env.reset_to`` on the given coefficients (the vehicle and the start drawn as
-    ``reset`` would). ``policy(reference) -> (init, apply)`` builds the policy for one reference (an
-    oracle controller uses it; others ignore it). ``references``: name → ``Harmonic``. The same keys
-    (from ``seed``) for every reference. Returns name → the summary of :func:`evaluate`."""
+    """:func:`evaluate` on each of ``references`` (name → ``Harmonic``) in one program, with the same
+    keys for each; ``env`` must read its reference from the state (``reference_distribution="train"``)
+    and ``policy(reference) -> (init, apply)`` (an oracle uses it). Returns name → summary."""
     if env.config.reference_distribution != "train":
         raise ValueError("evaluate_references needs an env that reads the reference from its state "
                          "(reference_distribution='train')")
