@@ -1,13 +1,7 @@
-"""Reference trajectories: pure functions of time with analytic derivatives (SPEC §3).
+"""Reference trajectories: pure functions of time with analytic derivatives (docs/task.md §3).
 
-A reference family is a function ``fn(t, **params) -> Reference`` that works on a scalar or an array
-of times (result shape ``t.shape + (3,)``) and on traced parameters, so that a parameter can be drawn
-per episode inside a compiled program. Register a new one with :func:`register_reference`::
-
-    @register_reference("line", speed=1.0)
-    def line(t, speed):
-        z = jnp.zeros_like(t)
-        return Reference(stack(speed * t, z, z), stack(speed + z, z, z), stack(z, z, z))
+A family is ``fn(t, **params) -> Reference`` on scalar or array ``t`` (result ``t.shape + (3,)``) and
+traced parameters (drawable per episode); add one with :func:`register_reference`.
 """
 from __future__ import annotations
 
@@ -79,12 +73,9 @@ def get_reference(name: str) -> ReferenceFamily:
 
 
 def sincos(angle: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """``(sin(angle), cos(angle))`` in float32, within 1e-7 of the exact values for |angle| < 1e4.
-
-    XLA's CPU ``sin``/``cos`` dominate the cost of an environment step, so references use this instead:
-    a Cody–Waite reduction by π/2 (three-part constant, exact products for |k| < 2^12) and Taylor
-    polynomials on [-π/4, π/4] (truncation error < 3e-9), all plain multiply-adds that vectorise.
-    """
+    """``(sin(angle), cos(angle))`` in float32, within 1e-7 for |angle| < 1e4, by a Cody–Waite
+    reduction by π/2 and Taylor polynomials: plain multiply-adds that vectorise, where XLA's CPU
+    ``sin``/``cos`` dominate the cost of an environment step."""
     x = jnp.asarray(angle, jnp.float32)
     k = jnp.round(x * np.float32(2.0 / np.pi))
     r = x - k * np.float32(1.5703125) - k * np.float32(4.837512969970703125e-4) \
@@ -99,11 +90,8 @@ def sincos(angle: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 def stack(x: jax.Array, y: jax.Array, z: jax.Array) -> jax.Array:
-    """Stack three arrays (broadcast to one shape) along a new last axis.
-
-    Built as a select on the axis index rather than ``jnp.stack``: a stack along the minor axis becomes a
-    concatenation plus transposes of the batch, which cost more than the reference itself on CPU.
-    """
+    """Stack three arrays (broadcast) along a new last axis, by a select on the axis index: ``jnp.stack``
+    along the minor axis becomes transposes of the batch on CPU, costlier than the reference itself."""
     x, y, z = (jnp.asarray(a)[..., None] for a in (x, y, z))
     axis = jnp.arange(3)
     return jnp.where(axis == 0, x, jnp.where(axis == 1, y, z))

@@ -1,9 +1,6 @@
-"""Wrappers of a uavjax environment: a batched, auto-resetting form, and the base of a wrapper that
-changes the executed action (a disturbance the evaluation suite applies, docs/extending.md).
-
-brax's own ``AutoResetWrapper`` swaps in the state cached at the first reset, so random starts and
-noise keys would repeat every episode. :class:`VectorEnv` instead calls ``reset`` again with a fresh
-key derived from each finished environment's own key stream.
+"""Wrappers of a uavjax environment: a batched auto-resetting :class:`VectorEnv` (brax's
+``AutoResetWrapper`` would repeat the first reset's start and noise keys every episode; this one resets
+with a fresh key from each env's own stream) and the base of an action-changing disturbance.
 """
 from __future__ import annotations
 
@@ -15,13 +12,9 @@ from brax.envs.base import Env, State, Wrapper
 
 
 class VectorEnv(Wrapper):
-    """``num_envs`` copies of ``env`` stepped together; finished episodes restart at once.
-
-    ``step`` returns, for an environment whose episode just ended, the *new* episode's first
-    ``obs`` and ``pipeline_state`` together with the old episode's last ``reward`` and ``done`` = 1;
-    the old episode's last observation is kept in ``info["final_obs"]`` (equal to ``obs`` otherwise),
-    which is what a time-limit bootstrap needs.
-    """
+    """``num_envs`` copies of ``env`` stepped together; finished episodes restart at once, ``step``
+    returning the new episode's ``obs`` with the old one's last ``reward`` and ``done`` = 1, and the
+    old last observation in ``info["final_obs"]`` (for a time-limit bootstrap)."""
 
     def __init__(self, env: Env, num_envs: int):
         super().__init__(env)
@@ -66,21 +59,15 @@ class VectorEnv(Wrapper):
 
 
 def where_leading(mask: jax.Array, new: Any, old: Any) -> Any:
-    """``new`` where ``mask`` else ``old``, leaf by leaf over two pytrees of the same structure;
-    ``mask`` (bool, shape ``(B,)`` or ``()``) selects along the leaves' leading axes (whole
-    environments of a batch, or a whole unbatched state)."""
+    """``new`` where ``mask`` (bool ``(B,)`` or ``()``) else ``old``, leaf by leaf along the leaves'
+    leading axes."""
     return jax.tree.map(lambda n, o: jnp.where(mask.reshape(mask.shape + (1,) * (o.ndim - mask.ndim)), n, o),
                         new, old)
 
 
 class ActionWrapper(Wrapper):
-    """``env`` whose ``step`` executes ``self.action(state, action)`` instead of ``action``.
-
-    Everything else (``reset``, ``reset_to``, ``initial_state``, ``config``, the reference) passes
-    through to the wrapped environment, so the evaluation programs of :mod:`uavjax.suite` run a
-    wrapped environment unchanged. Subclass and define :meth:`action` (pure and jittable; ``state``
-    is the pre-step state, e.g. ``state.info["step"]`` its index).
-    """
+    """``env`` whose ``step`` executes ``self.action(state, action)`` (pure; ``state`` is the pre-step
+    state); everything else passes through, so :mod:`uavjax.suite` runs it unchanged."""
 
     def action(self, state: State, action: jax.Array) -> jax.Array:
         raise NotImplementedError
