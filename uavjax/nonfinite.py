@@ -1,7 +1,5 @@
-"""The non-finite stop: every chunk's logs and every array of the train state are checked between
-chunks, and the first NaN/inf stops the run with :class:`NonFiniteError`, naming the quantity, the
-seed and the round, before anything of that chunk is written (the last good checkpoint stays the
-latest)."""
+"""The non-finite stop: between chunks the logs and the train state are checked, and the first NaN/inf
+stops the run with :class:`NonFiniteError` before anything of that chunk is written."""
 from __future__ import annotations
 
 from typing import Sequence
@@ -16,11 +14,8 @@ EVAL_FIELDS = EvalLog._fields
 
 
 class NonFiniteError(RuntimeError):
-    """Training produced a NaN or an infinity; the message names the quantities, seed and round.
-
-    Attributes: ``seed``, ``round`` (0-based, ``None`` after pre-training), ``quantities``,
-    ``last_good_step`` (the checkpoint step that is kept).
-    """
+    """Training produced a NaN or an infinity: ``seed``, ``round`` (``None`` after pre-training),
+    ``quantities`` and ``last_good_step`` (the checkpoint kept)."""
 
     def __init__(self, message: str, *, seed: int, round: int | None, quantities: Sequence[str],
                  last_good_step: int | None):
@@ -29,7 +24,6 @@ class NonFiniteError(RuntimeError):
         self.last_good_step = last_good_step
 
 
-# -- the checks ----------------------------------------------------------------------------
 _GROUPS = (("agent.actor", "actor parameters"), ("agent.critic", "critic parameters"),
            ("agent.actor_target", "target actor parameters"),
            ("agent.critic_target", "target critic parameters"),
@@ -55,9 +49,8 @@ LOSS_FIELDS = (("critic_loss", "critic loss"), ("actor_loss", "actor loss"), ("q
 
 
 def _flagged_rounds(r: dict) -> np.ndarray:
-    """Per round (last axis): flagged (``RoundLog.nonfinite``: a non-finite action, loss or
-    parameter within it), a non-finite training return, or an infinite loss or mean Q (NaN there
-    means "no update in this round": warm-up, policy delay)."""
+    """Per round: flagged (``RoundLog.nonfinite``), a non-finite return, or an infinite loss or mean Q
+    (NaN there means "no update in this round")."""
     flagged = (r["nonfinite"] > 0) | ~np.isfinite(r["return_mean"]) | ~np.isfinite(r["return_std"])
     for f, _ in LOSS_FIELDS:
         flagged |= np.isinf(r[f])
@@ -65,8 +58,7 @@ def _flagged_rounds(r: dict) -> np.ndarray:
 
 
 def has_nonfinite(round_logs, eval_log) -> bool:
-    """Whether a chunk's logs (all seeds) show a fault: a flagged round (:func:`_flagged_rounds`) or
-    a non-finite evaluation."""
+    """Whether a chunk's logs (all seeds) show a flagged round or a non-finite evaluation."""
     r = {f: np.asarray(getattr(round_logs, f)) for f in ROUND_FIELDS}
     return bool(_flagged_rounds(r).any()
                 or not all(np.all(np.isfinite(np.asarray(getattr(eval_log, f)))) for f in EVAL_FIELDS))
@@ -74,11 +66,9 @@ def has_nonfinite(round_logs, eval_log) -> bool:
 
 def check_finite(host_state, round_logs, eval_log, *, config, seeds, chunk, last_good_step,
                   checkpoint_dir, labels=None) -> None:
-    """Raise :class:`NonFiniteError` for the first seed with a non-finite value in this chunk
-    (``round_logs``/``eval_log`` are ``None`` after pre-training; ``host_state`` is ``None`` where
-    only the logs are checked: the runner scans the state where the logs flag a fault, see
-    :func:`has_nonfinite`, and before every checkpoint). ``seeds`` has one entry per run of the run
-    axis; ``labels`` (default ``seed <s>``) names each run in the message (a grid point's id)."""
+    """Raise :class:`NonFiniteError` for the first run (``seeds``/``labels`` per run) with a non-finite
+    value in this chunk; logs are ``None`` after pre-training, ``host_state`` ``None`` where only the logs
+    are checked (the runner scans the state where they flag a fault and before every checkpoint)."""
     for i, seed in enumerate(seeds):
         quantities = [] if host_state is None else _nonfinite_groups(host_state, i)
         first_round = None
