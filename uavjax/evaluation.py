@@ -1,9 +1,7 @@
-"""Episodes of a policy, compiled as one ``lax.scan``, and their SPEC §4 metrics.
+"""Episodes of a policy, compiled as one ``lax.scan``, and their docs/task.md §4 metrics.
 
-The one key convention of every evaluation in this project: episode ``j`` of a condition runs from
-``env.reset(PRNGKey(seeds[j]))`` (:func:`episode_keys`); the key draws the start (for random starts)
-and every noise of the episode. :func:`evaluate_episodes` runs one policy on a batch of such keys;
-callers ``jax.vmap`` it over policies (stacked parameters) or references.
+The one key convention of every evaluation: episode ``j`` runs from ``env.reset(PRNGKey(seeds[j]))``
+(:func:`episode_keys`), the key drawing its start and every noise.
 """
 from __future__ import annotations
 
@@ -16,8 +14,7 @@ from brax.envs.base import Env
 from uavjax import metrics as metrics_lib
 from uavjax.envs.wrappers import where_leading
 
-# A policy in functional form: ``init(first_obs) -> carry`` and ``apply(carry, obs) -> (action, carry)``,
-# both on one observation of shape (15,). Learned policies and classical controllers share this form.
+# A policy in functional form, on one observation; learned policies and controllers share it.
 PolicyInit = Callable[[jax.Array], Any]
 PolicyApply = Callable[[Any, jax.Array], tuple[jax.Array, Any]]
 
@@ -37,11 +34,8 @@ class Episode(NamedTuple):
 def rollout(env: Env, init: PolicyInit, apply: PolicyApply, key: jax.Array,
             num_steps: int | None = None, hold_after_done: bool = False) -> Episode:
     """Run one episode of ``env`` under the policy from ``env.reset(key)``; pure and jittable.
-
-    ``hold_after_done``: once a step ends the episode (``done``), every later step keeps that state
-    (for tasks whose episodes terminate early, e.g. the quadrotor's crash: the record then repeats
-    the state of the crash, so its errors count for the rest of the episode, with reward 0, and a
-    vehicle that tumbles after the crash cannot overflow the integration)."""
+    ``hold_after_done`` keeps the state once an episode ends (a crash's errors then count for the rest
+    of the episode with reward 0, and a tumbling vehicle cannot overflow the integration)."""
     num_steps = env.config.episode_steps if num_steps is None else num_steps
     state = env.reset(key)
     carry = init(state.obs)
@@ -68,7 +62,7 @@ def rollout(env: Env, init: PolicyInit, apply: PolicyApply, key: jax.Array,
 
 
 def episode_metrics(episode: Episode) -> dict:
-    """SPEC §4 metrics of an :class:`Episode` (see :func:`uavjax.metrics.tracking_metrics`)."""
+    """docs/task.md §4 metrics of an :class:`Episode` (:func:`uavjax.metrics.tracking_metrics`) and its return."""
     out = metrics_lib.tracking_metrics(episode.position, episode.velocity,
                                        episode.target_position, episode.target_velocity)
     out["return"] = jnp.sum(episode.reward, axis=-1)
@@ -82,9 +76,8 @@ def episode_keys(seeds: Sequence[int]) -> jax.Array:
 
 def evaluate_episodes(env: Env, policy: Callable[[Any], tuple[PolicyInit, PolicyApply]], params: Any,
                       keys: jax.Array) -> tuple[Episode, dict]:
-    """One episode of ``policy(params)`` per key ``[E, 2]``: the :class:`Episode` records and their
-    :func:`episode_metrics`, each with a leading axis ``E``; pure and jittable (``policy`` maps
-    parameters to an ``(init, apply)`` pair, e.g. ``Policy.functional``; ``params`` may be traced)."""
+    """One episode of ``policy(params)`` per key ``[E, 2]``: records and :func:`episode_metrics`, each
+    with leading axis ``E``; jittable (``params`` may be traced, e.g. for ``Policy.functional``)."""
 
     def one(key):
         init, apply = policy(params)

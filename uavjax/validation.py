@@ -1,10 +1,6 @@
-"""The checks every configuration and argument shares, with one error form.
-
-A bad value is a :class:`~uavjax.errors.ConfigError` whose message names the owner, the field, the
-value and what is allowed: ``TrainConfig.batch_size = 300 is invalid: allowed <= ...``. An unknown
-field name lists the known ones. ``True`` is an ``int`` to Python but never a count or a rate to a
-user, so the number checks refuse bools.
-"""
+"""The checks every configuration and argument shares, with one error form: a
+:class:`~uavjax.errors.ConfigError` naming owner, field, value and what is allowed
+(``TrainConfig.batch_size = 300 is invalid: allowed <= ...``). Number checks refuse bools."""
 from __future__ import annotations
 
 import dataclasses
@@ -42,10 +38,8 @@ PARAMETER_PAIRS = "a mapping of parameter names to finite numbers, or (name, num
 
 
 def parameter_pairs(params: Any) -> tuple[tuple[str, float], ...] | None:
-    """Named parameters (e.g. a reference's ``trajectory_params``) in the one form configs store:
-    ``((name, value), ...)`` with string names and float values, a mapping sorted by name and pairs
-    kept in their order, so that equal settings compare and hash equal. ``None`` when ``params``
-    is neither form or a value is not a finite number."""
+    """Named parameters as the one form configs store, ``((name, float), ...)`` (a mapping sorted by
+    name, pairs in order) so equal settings compare equal; ``None`` if invalid or not finite."""
     try:
         if isinstance(params, Mapping):
             params = tuple(sorted(params.items()))
@@ -76,8 +70,7 @@ def known_fields(cls: type) -> set[str]:
 
 
 def check_known_fields(owner: str, cls: type, given: Iterable[str]) -> None:
-    """Raise unless every name in ``given`` is a field of the dataclass ``cls``; the error lists the
-    unknown names and the known ones."""
+    """Raise unless every name in ``given`` is a field of the dataclass ``cls`` (listing the known ones)."""
     known = known_fields(cls)
     unknown = sorted(set(given) - known)
     if unknown:
