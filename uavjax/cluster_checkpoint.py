@@ -1,14 +1,9 @@
 """Checkpoints of one process of a ``jax.distributed`` cluster, written by a helper process outside it.
 
-In a cluster (:func:`uavjax.processes.join_cluster`) each process holds only its own seeds and keeps
-its own checkpoints. orbax, though, writes NumPy arrays from process 0 of a cluster only and refuses a
-process's own (host-local) ``jax.Array``: inside a cluster, process 1's arrays would never reach the
-disk. So a member hands each save to one helper process of its own, started with ``spawn`` and
-outside the cluster, which writes it with a plain :class:`~uavjax.checkpoint.Checkpointer`: the same
-format, directory, atomic rename and checksum as a one-process run, so a cluster's checkpoints resume
-in independent processes and the other way round (``tests/test_processes.py``). Reads, which orbax
-allows, stay in the member. The arrays cross to the helper through a pipe (pickled in memory; the
-files hold no pickle).
+orbax writes NumPy arrays from a cluster's process 0 only and refuses host-local ``jax.Array``s, so a
+member hands each save to its own ``spawn``ed helper outside the cluster, which writes it with a plain
+:class:`~uavjax.checkpoint.Checkpointer` (same format: resumable by independent processes too). Reads
+stay in the member; arrays reach the helper through a pipe (the files hold no pickle).
 """
 from __future__ import annotations
 
@@ -45,8 +40,7 @@ class ClusterCheckpointer(Checkpointer):
 
 
 def open_checkpointer(directory: str | os.PathLike, keep: int = 3) -> Checkpointer:
-    """The checkpointer for a training run's own checkpoints: a :class:`ClusterCheckpointer` in a
-    ``jax.distributed`` cluster of several processes, a plain one otherwise."""
+    """A :class:`ClusterCheckpointer` in a multi-process ``jax.distributed`` cluster, else a plain one."""
     return (ClusterCheckpointer if jax.process_count() > 1 else Checkpointer)(directory, keep)
 
 

@@ -1,7 +1,5 @@
-"""Tracking metrics of SPEC §4 (the paper's Tables 2–7).
-
-All functions take post-step pairs: ``position[t] = p_{t+1}`` and ``target_position[t] = p_ref((t+1)·dt)``
-for ``t = 0 … N-1``, arrays of shape ``(..., N, 3)``; leading axes (seeds, policies) are kept.
+"""Tracking metrics of docs/task.md §4 (the paper's Tables 2–7), on post-step pairs
+``position[t] = p_{t+1}``, ``target_position[t] = p_ref((t+1)·dt)``, arrays ``(..., N, 3)``.
 """
 from __future__ import annotations
 
@@ -14,11 +12,8 @@ AXES = ("x", "y", "z")
 
 
 def axis_errors(error: jax.Array) -> dict[str, dict[str, jax.Array]]:
-    """Per-axis and overall MAE and RMSE of an error signal ``(..., N, 3)``.
-
-    ``MAE_i = mean_t |e_i|``, ``RMSE_i = sqrt(mean_t e_i²)``; "overall" is the mean of the three per-axis
-    figures (as the paper prints it, not the RMSE of the stacked error).
-    """
+    """Per-axis ``MAE_i = mean_t |e_i|`` and ``RMSE_i = sqrt(mean_t e_i²)`` of ``(..., N, 3)``; "overall"
+    is the mean of the three per-axis figures (as the paper prints it)."""
     error = jnp.asarray(error)
     if error.ndim < 2 or error.shape[-1] != 3:
         raise ValueError(f"error must have shape (..., N, 3), got {error.shape}")
@@ -37,13 +32,9 @@ def tracking_metrics(
     target_position: jax.Array,
     target_velocity: jax.Array,
 ) -> dict[str, dict[str, dict[str, jax.Array]]]:
-    """All the figures of one (batch of) episode(s).
-
-    Returns a nested dict ``{quantity: {"mae"|"rmse": {"x","y","z","overall": value}}}`` with quantities
-    ``position`` (``e_p = p - p_ref``), ``velocity`` (``e_v = v - v_ref``, the true velocity error against the
-    analytic derivative of the reference) and ``speed_relative_to_stationary_target`` (``v`` itself: what
-    the paper's velocity tables actually report; shown beside the true error, never instead of it).
-    """
+    """``{quantity: {"mae"|"rmse": {"x","y","z","overall"}}}`` for ``position`` (``p - p_ref``),
+    ``velocity`` (``v - v_ref``, the true error) and ``speed_relative_to_stationary_target`` (``v``
+    itself: what the paper's velocity tables report; shown beside the true error, never instead)."""
     shapes = {a.shape for a in (position, velocity, target_position, target_velocity)}
     if len(shapes) != 1:
         raise ValueError(f"position, velocity and targets must share one shape (..., N, 3), got {shapes}")
