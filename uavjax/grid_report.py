@@ -1,15 +1,8 @@
 """Train a hyperparameter grid in one program and rank its points: :func:`run_grid`.
 
-:func:`run_grid` runs :func:`uavjax.runner.run_training` with the grid (every point × every seed one
-run of the one compiled program, :mod:`uavjax.grid`), then writes into ``out_dir/<name>/``:
-
-* ``grid_ranking.md`` and ``grid_ranking.json``: one row per point, ranked by the final evaluation's
-  overall position MAE (SPEC §4, the saved policy on the training task, from ``metrics.json``),
-  mean over seeds, ascending; with the worst (largest) seed's and every seed's value;
-* ``grid_eval_mae.png``: the evaluation's position MAE over training (at every chunk's end), mean
-  over seeds, one line per point.
-
-Each point's runs are in ``out_dir/<name>/<run id>/seed_<i>/`` as a single run's are.
+Beside the points' runs (``out_dir/<name>/<run id>/seed_<i>/``) it writes ``grid_ranking.md``/``.json``
+(points ranked by the mean over seeds of the final evaluation's overall position MAE, docs/task.md §4)
+and ``grid_eval_mae.png`` (that MAE over training, one line per point).
 """
 from __future__ import annotations
 
@@ -99,9 +92,8 @@ def plot_eval_curves(result: TrainingResult, path: Path) -> Path:
 
 def run_grid(config: TrainConfig, grid: Grid | Any, seeds: int | Sequence[int], out_dir: str | Path,
              **kwargs) -> GridResult:
-    """Train every point of ``grid`` (a :class:`Grid`, a ``{field: values}`` mapping or
-    ``FIELD=V1,V2`` strings) × every seed as one compiled program, then write the ranked table and
-    the plot (see the module docstring). ``kwargs`` go to :func:`uavjax.runner.run_training`."""
+    """Train every point of ``grid`` (as for :func:`uavjax.grid.as_grid`) × every seed as one program,
+    then write the ranking and the plot; ``kwargs`` go to :func:`uavjax.runner.run_training`."""
     grid = as_grid(grid)
     result = run_training(config, seeds, out_dir, grid=grid, **kwargs)
     if not result.complete:

@@ -1,14 +1,9 @@
 """``report.md`` of a sweep: the paper's Tables 2–7 and Figures 1–11, from its ``metrics.json``.
 
-The report is the list :data:`REPORT` of blocks (headings, paragraphs, tables, figures), rendered in
-one loop by :func:`render_report`, each block followed by a blank line. Every number is rendered
-from the ``metrics.json`` the report is written beside (read back from disk) through the one
-rounding rule :func:`~uavjax.report.tables.fmt`, so the report and the JSON never disagree.
-
-The paper's velocity tables measure the speed relative to a stationary target (their figures are the
-mean |v| of a good tracker, SPEC §4): our main velocity tables give the true velocity error
-``v - v_ref``, and the paper's numbers appear only beside our *speed relative to a stationary target*
-figure, in the tables marked "(b)".
+The report is the block list :data:`REPORT`, rendered by :func:`render_report`; every number goes
+through :func:`~uavjax.report.tables.fmt` from the ``metrics.json`` on disk, so the two never disagree.
+The paper's velocity tables report the speed relative to a stationary target (docs/task.md §4), so
+its figures stand only beside ours of that quantity, in the tables marked "(b)".
 """
 from __future__ import annotations
 
@@ -90,7 +85,7 @@ REPORT: Sequence[Text | Table | Figure] = (
          "Each `ours` row is mean ± sample standard deviation over the training seeds; the `paper` row "
          "beneath it is the paper's figure (`paper_tables.json`). Every number is rounded to 4 decimals "
          "from `metrics.json` (the same values). The paper's velocity tables report the speed "
-         "relative to a stationary target, not the velocity error (SPEC §4): our main velocity tables "
+         "relative to a stationary target, not the velocity error (docs/task.md §4): our main velocity tables "
          "give the true error v − v_ref without a paper row, and the paper's velocity figures stand "
          "beside our *speed relative to a stationary target* in the tables marked (b)."),
     Text("## Experiment 1: training performance"),
@@ -139,8 +134,7 @@ REPORT: Sequence[Text | Table | Figure] = (
 
 def render_report(metrics: dict, sections: Sequence[str] = ()) -> str:
     """``report.md`` of a sweep from its ``metrics.json`` (as loaded from disk): every block of
-    :data:`REPORT`, then the extra ``sections`` (Markdown, e.g. the studies' ones), each after a
-    blank line."""
+    :data:`REPORT`, then the extra Markdown ``sections``."""
     return "".join(block.render(metrics) + "\n\n" for block in REPORT)[:-1] + "".join(
         "\n" + section for section in sections)
 

@@ -1,9 +1,6 @@
-"""The figures of a report (matplotlib, written as PNG), driven by :data:`SWEEP_FIGURES`.
-
-Each figure shows, for every algorithm, the seed with the (lower) median overall position MAE of its
-condition (named in the legend) beside the observation-only PD controller and the reference; under
-disturbance the first noise episode (key 0). Error axes switch to a symmetric-log scale when an
-error exceeds 1 m (or 1 m/s); tracks that leave the plotted box are cut at its edge.
+"""The figures of a report (matplotlib PNG), driven by :data:`SWEEP_FIGURES`: per algorithm the seed
+with the (lower) median position MAE beside the observation-only PD and the reference (noise episode
+0); error axes go symmetric-log above 1 m (or 1 m/s).
 """
 from __future__ import annotations
 
@@ -200,8 +197,7 @@ def plot_condition(kind: str, cond: dict, episodes: dict, path: Path, label: str
 
 def condition_figures(cond: dict, episodes: dict, out: Path, prefix: str = "",
                       label: str | None = None) -> list[Path]:
-    """The four figures of one condition, ``out/<prefix><kind>.png``; ``label`` ends every title
-    (default: the condition's name)."""
+    """The four figures of one condition, ``out/<prefix><kind>.png``; ``label`` ends every title."""
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for kind in KINDS[1:]:

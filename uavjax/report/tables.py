@@ -1,10 +1,6 @@
-"""The tables of a report, from the metrics dicts of :mod:`uavjax.suite` (as read back from disk).
-
-Layout follows the paper: algorithms as columns in its order (TD3-LSTM-BC, TD3-BC, TD3-LSTM, TD3,
-DDPG; registered variants after them), rows per axis and statistic, each of our rows ("ours", mean ±
-sample standard deviation over seeds) followed by the paper's figure from ``paper_tables.json`` (a
-copy of the paper's Tables 2–7); the reference columns (observation-only PD, oracle PD,
-optimal-control limit) follow the algorithms. Every number goes through :func:`fmt`.
+"""The tables of a report, from the metrics dicts of :mod:`uavjax.suite` (as read back from disk):
+algorithms as columns in the paper's order, then the reference rows; each ``ours`` row (mean ± sample
+std over seeds) above the paper's figure from ``paper_tables.json``; every number through :func:`fmt`.
 """
 from __future__ import annotations
 
@@ -19,7 +15,7 @@ from uavjax.suite.rows import AXES, REFERENCE_ROWS, STATS, label
 PAPER_TABLES = Path(__file__).with_name("paper_tables.json")
 PAPER_QUANTITY = {"position": "position", "speed_relative_to_stationary_target": "velocity"}
 """Our quantity → the paper's table it stands beside (its velocity tables report the speed relative
-to a stationary target, SPEC §4, so our true velocity error has no paper row)."""
+to a stationary target, docs/task.md §4, so our true velocity error has no paper row)."""
 
 
 def load_paper_tables() -> dict:
