@@ -1,5 +1,4 @@
-"""The library's error types that more than one module raises (kept here so that the low-level modules
-need not import the high-level ones)."""
+"""Error types that more than one module raises (here, so low-level modules need not import high-level ones)."""
 from __future__ import annotations
 
 
@@ -9,9 +8,7 @@ class ConfigError(ValueError):
 
 
 class UsageError(ValueError):
-    """An argument of a command line or a study that is not allowed (``--seeds = 0 is invalid: ...``,
-    ``--references: unknown [...]``); the command lines print it as one line ``error: ...`` and exit
-    with status 2."""
+    """A command-line or study argument that is not allowed; printed as one line ``error: ...``, exit 2."""
 
 
 __all__ = ["ConfigError", "UsageError"]

@@ -15,7 +15,6 @@ COUNTERS = ("critic_updates", "actor_updates", "random_steps")  # RoundLog's int
 EVAL_FIELDS = EvalLog._fields
 
 
-# -- logs -----------------------------------------------------------------------------------------
 def empty_logs(num_seeds: int) -> dict:
     return {"bc_loss": [[] for _ in range(num_seeds)],
             "rounds": {f: [[] for _ in range(num_seeds)] for f in ROUND_FIELDS},
@@ -23,8 +22,7 @@ def empty_logs(num_seeds: int) -> dict:
 
 
 def complete_logs(logs: dict) -> dict:
-    """Restored ``logs`` with every RoundLog field: a checkpoint written before a field existed
-    lacks it, and its rounds get ``None`` (an empty cell in ``train_log.csv``)."""
+    """Restored ``logs`` with every RoundLog field (``None`` rounds where an older checkpoint lacks one)."""
     rounds = logs["rounds"]
     for f in ROUND_FIELDS:
         if f not in rounds:
@@ -52,10 +50,8 @@ def _fmt_int(v: float) -> str:
 
 
 def write_round_csv(path: Path, config: TrainConfig, logs: dict, seed_index: int) -> None:
-    """The per-round log of one seed: round, episodes so far, training return mean/std over the
-    round's episodes, critic loss, actor loss, mean Q, the non-finite flag, the critic and actor
-    updates and the random warm-up steps the round ran (:class:`~uavjax.trainer.RoundLog`), and on a
-    chunk's last round the deterministic evaluation of the chunk's end."""
+    """The per-round log of one seed (:class:`~uavjax.trainer.RoundLog` fields, episodes so far) and,
+    on a chunk's last round, the chunk-end evaluation."""
     rounds = logs["rounds"]
     n = len(rounds["return_mean"][seed_index])
     with atomic_text(path) as f:

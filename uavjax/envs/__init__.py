@@ -2,8 +2,7 @@
 import contextlib
 import io
 
-# Importing anything of brax.envs imports the package, and with it mujoco's optional warp backend,
-# which prints "Failed to import warp" on stdout when warp is absent (it is not needed here).
+# brax.envs imports mujoco's optional warp backend, which prints "Failed to import warp" if absent.
 with contextlib.redirect_stdout(io.StringIO()):
     from brax.envs import register_environment
 
@@ -27,10 +26,8 @@ register_environment("quadrotor", QuadrotorEnv)
 
 
 def make_env(name: str = "paper", **overrides):
-    """The environment preset ``name`` with config fields overridden: ``"paper"`` (the paper's model,
-    :class:`EnvConfig` fields, e.g. ``make_env("paper", dt=0.05, episode_steps=400)``) or
-    ``"quadrotor"`` / ``"quadrotor_randomized"`` (the rigid-body quadrotor, :class:`QuadrotorConfig`
-    fields, e.g. ``make_env("quadrotor", trajectory="circle")``)."""
+    """The environment preset ``name`` (``"paper"``, ``"quadrotor"``, ``"quadrotor_randomized"``) with
+    fields of its config overridden, e.g. ``make_env("paper", dt=0.05, episode_steps=400)``."""
     if name in QUADROTOR_PRESETS:
         return make_quadrotor_env(name, **overrides)
     if name not in ENV_PRESETS:

@@ -1,7 +1,5 @@
 """Tables and figures from the metrics dicts of :mod:`uavjax.suite`: the sweep's ``report.md``
-(:func:`render_report`, driven by the block list :data:`REPORT`), the figures
-(:func:`sweep_figures`, driven by :data:`SWEEP_FIGURES`), one condition's tables
-(:func:`condition_tables`) and the evaluation matrix as Markdown and CSV."""
+(:data:`REPORT`), its figures (:data:`SWEEP_FIGURES`), one condition's tables and the matrix."""
 from uavjax.report.document import REPORT, render_report
 from uavjax.report.figures import FIGURES, SWEEP_FIGURES, condition_figures, sweep_figures
 from uavjax.report.matrix import matrix_csv, matrix_markdown

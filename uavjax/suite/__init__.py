@@ -1,14 +1,6 @@
-"""The evaluation suite: conditions, policy discovery, the policy, PD and limit rows of one
-condition, and the matrix of policies × references × disturbances.
-
-    from uavjax import suite
-
-    for condition in suite.paper_conditions(train_env):          # Experiments 2-4
-        result, out = suite.evaluate_condition("runs/quick", condition)
-
-Every evaluation follows one key convention (:func:`uavjax.evaluation.episode_keys`: episode ``j``
-runs from ``PRNGKey(noise_seeds[j])``) and runs all seeds of an algorithm and all noise episodes in
-one compiled program (:func:`uavjax.evaluation.evaluate_episodes`, vmapped).
+"""The evaluation suite: conditions, policy discovery, the policy, PD and limit rows of one condition,
+and the matrix of policies × references × disturbances, e.g.
+``suite.evaluate_condition("runs/quick", c) for c in suite.paper_conditions(train_env)``.
 """
 from uavjax.suite.conditions import (DEFAULT_NOISE_SEEDS, Condition, condition, condition_name,
                                      limit_note, normal_condition, paper_conditions, paper_key,

@@ -1,9 +1,5 @@
-"""What a run directory holds: the saved policies of each algorithm and the task they trained on.
-
-Layout (written by :func:`uavjax.runner.run_training`): ``DIR/<algorithm>/seed_<i>/policy/``, where
-``<algorithm>`` is a name of :mod:`uavjax.algorithms` (one of the paper's five or a registered
-variant).
-"""
+"""What a run directory holds: each algorithm's saved policies (``DIR/<algorithm>/seed_<i>/policy/``,
+as :func:`uavjax.runner.run_training` writes them) and the task they trained on."""
 from __future__ import annotations
 
 import json
@@ -26,8 +22,8 @@ def seed_number(path: Path) -> int:
 
 
 def discover_policies(run_dir: str | Path, selection: Sequence[str] | None = None) -> dict[str, list[Path]]:
-    """``{algorithm: [policy dir of each seed, by seed]}`` for the registered algorithms with saved
-    policies under ``run_dir`` (only those of ``selection`` if given), in report column order."""
+    """``{algorithm: [policy dir per seed]}`` of the registered algorithms saved under ``run_dir``
+    (``selection`` only, if given), in report column order."""
     out = {}
     for alg in algorithms.names():
         if selection is not None and alg not in selection:
