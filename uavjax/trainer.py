@@ -1,19 +1,10 @@
 """The training program: warm-up, behaviour cloning and online TD3 as nested ``lax.scan``s.
 
-``make_train(config)`` returns a :class:`Trainer` of pure functions. Its loops mirror the algorithm:
-
-    train(key, expert)
-      └ pretrain                      Phase 1: bc_steps behaviour-cloning updates (BC agents)
-      └ scan over chunks              (the Python driver runs the same chunks one by one)
-          └ scan over rounds          a round = num_envs episodes side by side
-              └ scan over env steps   act with exploration noise, step all envs, store, then
-                  └ scan over updates updates_per_step critic updates (+ delayed actor updates)
-          └ deterministic evaluation on the training task from rest, without noise
-
-Every function is pure; ``jax.jit(jax.vmap(...))`` runs all seeds in one program. The schedule
-counters (round, step, update index) come from scan indices and the ``chunk`` argument, which are
-the same for every seed (``in_axes=None``): so the warm-up and policy-delay branches are real
-conditionals even under ``vmap``, not selects that would compute both sides.
+``make_train(config)`` returns a :class:`Trainer` of pure functions: ``pretrain`` (``bc_steps`` BC
+updates), then chunks of rounds (``num_envs`` episodes side by side) of env steps, each followed by
+``updates_per_step`` updates, and a deterministic evaluation per chunk. The schedule counters come
+from scan indices and ``chunk``, the same for every vmapped seed, so the warm-up and policy-delay
+branches stay real conditionals under ``vmap``.
 """
 from __future__ import annotations
 
@@ -44,13 +35,8 @@ class TrainState:
 
 
 class RoundLog(NamedTuple):
-    """Per round (``num_envs`` episodes): training returns and update statistics.
-
-    The counters record what the compiled program executed (each set inside the branch that ran,
-    not derived from the config): ``critic_updates`` and ``actor_updates`` (per seed, each also moving
-    the soft targets), ``random_steps`` (lockstep steps whose actions were uniform random warm-up
-    actions; the others acted with the policy plus exploration noise).
-    """
+    """Per round (``num_envs`` episodes): training returns and update statistics; the counters
+    (``critic_updates``, ``actor_updates``, ``random_steps``) are set inside the branches that ran."""
 
     return_mean: jax.Array
     return_std: jax.Array
@@ -73,9 +59,8 @@ class EvalLog(NamedTuple):
 
 
 def window_policy(agent: Agent, actor_params, dt: float | None = None) -> tuple[Callable, Callable]:
-    """The actor as ``(init, apply)`` on single observations; the window of the last k observations is
-    the carry, filled with k copies of the first observation at reset (SPEC §2). ``dt``: the sample
-    time the policy runs at, if not the one it was trained at (see :mod:`uavjax.networks`)."""
+    """The actor as ``(init, apply)`` on single observations, the window of the last k observations as
+    the carry (k copies of the first at reset, docs/task.md §2); ``dt``: a sample time to run at."""
     if dt is not None:
         agent = agent.at_dt(dt)
 
@@ -90,16 +75,10 @@ def window_policy(agent: Agent, actor_params, dt: float | None = None) -> tuple[
 
 
 def ramped_hyperparams(config: TrainConfig, hp: Hyperparams, global_step) -> Hyperparams:
-    """``hp`` with the actor's learning rate at lockstep step ``global_step``: ``actor_lr`` times
-
-    * the ramp ``clip((g - g0 + 1) / actor_lr_ramp_steps, 0, 1)``, ``g0 = warmup_steps +
-      actor_freeze_steps`` the first step the actor moves (1 when ``actor_lr_ramp_steps`` is 0): a
-      critic that has just learned the action dependence of Q is steep in places, and a slowly
-      starting actor does not jump along it;
-    * the decay ``1 - (1 - f) · clip((g - g1) / (T - g1), 0, 1)``, ``f = actor_lr_final_fraction``,
-      ``g1 = g0 + actor_lr_ramp_steps``, ``T`` the run's last step: the policy settles at the end.
-
-    Unchanged when both are off."""
+    """``hp`` with ``actor_lr`` at lockstep step ``g`` times the ramp ``clip((g - g0 + 1) / ramp, 0, 1)``
+    (``g0 = warmup_steps + actor_freeze_steps``: a critic that has just learned Q's action dependence is
+    steep, so the actor starts slowly) and the decay ``1 - (1 - f) · clip((g - g1) / (T - g1), 0, 1)``
+    (``f = actor_lr_final_fraction``, ``g1 = g0 + ramp``, ``T`` the last step)."""
     if config.actor_lr_ramp_steps == 0 and config.actor_lr_final_fraction == 1.0:
         return hp
     g = jnp.asarray(global_step, jnp.float32)
@@ -115,8 +94,7 @@ def ramped_hyperparams(config: TrainConfig, hp: Hyperparams, global_step) -> Hyp
 
 
 def exploration_scales(key: jax.Array, num_envs: int, low, high) -> jax.Array:
-    """``[num_envs, 1]`` exploration-noise stds, each uniform in ``[low, high]`` (FastTD3's mixed
-    scales: some envs explore widely, others stay near the policy and show where it goes)."""
+    """``[num_envs, 1]`` exploration stds uniform in ``[low, high]`` (FastTD3's mixed scales)."""
     return low + jax.random.uniform(key, (num_envs, 1)) * (high - low)
 
 
@@ -242,8 +220,7 @@ def make_train(config: TrainConfig) -> Trainer:
             state = state.replace(agent=agent_state)
             window = jnp.concatenate([window[:, 1:], next_state.obs[:, None]], axis=1)
             if task.can_terminate:
-                # A terminated env starts a new episode at once (fresh draws, step 0, a fresh
-                # window), so that every lockstep step of the round is experience; the replay's
+                # A terminated env restarts at once, so every lockstep step is experience; the replay's
                 # step index keeps windows and n-step sums inside each episode.
                 restart = terminal > 0
 
