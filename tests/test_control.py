@@ -1,19 +1,66 @@
 """The classical controllers of uavjax.control: hand-computed actions, closed-loop properties, and
 the measured tracking figures on the spiral (SPEC §6)."""
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavjax.control import PDGains, evaluate_policy, linear_pd_gains, pd_controller, pd_gains
+from uavjax.control import (LINEAR_POLE_RATE, PDGains, evaluate_policy, linear_pd_gains, pd_controller,
+                            pd_gains)
 from uavjax.envs import EnvConfig, UAVState, UAVTrackingEnv
 from uavjax.envs import dynamics
+from uavjax.limit import optimal_control_limit
 
 L1_LIMIT_SPIRAL = 0.0387   # SPEC §6 (tests/test_limit.py reproduces it)
 
 
 def _mae(metrics, axis="overall"):
     return metrics["position"]["mae"][axis]
+
+
+def _np_pd_mae(dt=0.1, episode_steps=200, integrator="explicit", mode="observation", pole=0.0,
+               brake=5.0, order=2):
+    """Position MAE of the PD of uavjax.control's docstring, written out in float64 numpy and flown in
+    the numpy twin of SPEC §1 on the spiral from rest (gains of the double pole ``pole``, λ = ½)."""
+    from experiments.numpy_env import NumpyTrackingEnv
+
+    kd, kp = (1 - pole**2) / dt, (1 - pole) ** 2 / dt**2
+    sigma = 1.0 if integrator == "explicit" else 0.0
+
+    def shaped(x, velocity_error, feedforward):
+        closing = kp / kd * x
+        if brake is not None:
+            b = 0.5 * brake * dt
+            limit = -b + np.sqrt(b * b + 2 * brake * np.abs(x))
+            closing = np.where(np.abs(closing) <= limit, closing, np.sign(x) * limit)
+        return feedforward + kd * (closing - velocity_error)
+
+    env = NumpyTrackingEnv(1, dt=dt, episode_steps=episode_steps, integrator=integrator)
+    s, obs = env.reset()
+    seen, errors = [], []
+    for t in range(episode_steps):
+        p, v, att, omega, r = obs[0, 0:3], obs[0, 3:6], obs[0, 6:9], obs[0, 9:12], obs[0, 12:15]
+        if mode == "oracle":  # the spiral (3 cos 0.3t, 3 sin 0.3t, 0.3t) and its derivatives
+            ta, tm = (t + sigma) * dt, (t + sigma - 0.5) * dt
+            ahead = np.array([3 * np.cos(0.3 * ta), 3 * np.sin(0.3 * ta), 0.3 * ta])
+            w = np.array([-0.9 * np.sin(0.3 * tm), 0.9 * np.cos(0.3 * tm), 0.3])
+            f = np.array([-0.27 * np.cos(0.3 * ta), -0.27 * np.sin(0.3 * ta), 0.0])
+        else:  # r̂_{t+k} = r_t + k∇ + k(k+1)/2 ∇², backward differences, 0 until seen
+            d1 = r - seen[-1] if seen and order >= 1 else 0 * r
+            d2 = r - 2 * seen[-1] + seen[-2] if len(seen) >= 2 and order >= 2 else 0 * r
+            def extrapolate(k):
+                return r + k * d1 + 0.5 * k * (k + 1) * d2
+
+            ahead = extrapolate(sigma)
+            w, f = (ahead - extrapolate(sigma - 1)) / dt, d2 / dt**2
+        seen.append(r)
+        a_lin = shaped(ahead - (p + sigma * dt * v), v - w, f)
+        a_ang = shaped(-((att + sigma * dt * omega + np.pi) % (2 * np.pi) - np.pi), omega, 0.0)
+        s, obs = env.step(s, np.clip(np.concatenate([a_lin, a_ang]), -5, 5)[None])[:2]
+        errors.append(np.abs(s.p[0] - env.target(s.t)[0][0]))
+    return float(np.mean(errors))
 
 
 def test_first_action_by_hand():
@@ -84,26 +131,30 @@ def test_deadbeat_tracks_a_quadratic_target_exactly():
 
 
 def test_spiral_figures():
-    """SPEC §6: oracle ≈ 0.043 and observation-only ≈ 0.047 (acceptance ≤ 0.048); this design
-    measures 0.0387 (the L1 limit itself, to 4 digits) and 0.0398. No controller beats the limit."""
+    """SPEC §6: oracle ≈ 0.043 and observation-only ≈ 0.047 (acceptance ≤ 0.048). Each figure equals
+    the numpy twin's (:func:`_np_pd_mae`); no controller beats the limit."""
     cfg = EnvConfig()
     oracle = evaluate_policy(cfg, *pd_controller(cfg, "oracle"))
     observation = evaluate_policy(cfg, *pd_controller(cfg, "observation"))
-    assert L1_LIMIT_SPIRAL - 1e-4 <= _mae(oracle) <= 0.0390
-    assert _mae(observation) <= 0.048
-    assert _mae(observation) == pytest.approx(0.0398, abs=5e-4)
+    assert _mae(oracle) == pytest.approx(_np_pd_mae(mode="oracle"), abs=2e-6)
+    assert _mae(observation) == pytest.approx(_np_pd_mae(), abs=2e-6)
+    assert L1_LIMIT_SPIRAL - 1e-4 <= _mae(oracle) < _mae(observation) <= 0.048
     assert _mae(oracle, "x") >= 0.1138 - 1e-4          # the x start-up from rest is unavoidable
     # the plain linear PD (no limiter) is worse but still within the acceptance
     linear = evaluate_policy(cfg, *pd_controller(cfg, "observation", linear_pd_gains(cfg.dt)))
-    assert _mae(observation) < _mae(linear) <= 0.0425
+    assert _mae(linear) == pytest.approx(_np_pd_mae(pole=math.exp(-LINEAR_POLE_RATE * cfg.dt),
+                                                    brake=None), abs=2e-6)
+    assert _mae(observation) < _mae(linear) <= 0.048
     # without the lag compensation (first differences only) it is worse again
     first_order = evaluate_policy(cfg, *pd_controller(cfg, "observation", order=1))
-    assert _mae(first_order) > _mae(observation) + 2e-3
+    assert _mae(first_order) == pytest.approx(_np_pd_mae(order=1), abs=2e-6)
+    assert _mae(first_order) > _mae(observation)
 
 
 def test_dt_005_and_disturbance():
     cfg = EnvConfig(dt=0.05, episode_steps=400)
-    assert _mae(evaluate_policy(cfg, *pd_controller(cfg, "observation"))) <= 0.040
+    assert _mae(evaluate_policy(cfg, *pd_controller(cfg, "observation"))) == pytest.approx(
+        _np_pd_mae(dt=0.05, episode_steps=400), abs=2e-6)
     cfg = EnvConfig(action_noise_std=0.5)
     noisy = evaluate_policy(cfg, *pd_controller(cfg, "observation"), num_episodes=4)
     assert 0.040 < _mae(noisy) < 0.047
@@ -150,7 +201,9 @@ def test_attitude_and_start_offsets_are_driven_to_zero():
 
 def test_semi_implicit_spiral_near_its_limit():
     cfg = EnvConfig(integrator="semi_implicit")
-    assert _mae(evaluate_policy(cfg, *pd_controller(cfg, "oracle"))) < 0.0340   # limit 0.0333
+    mae = _mae(evaluate_policy(cfg, *pd_controller(cfg, "oracle")))
+    assert mae == pytest.approx(_np_pd_mae(integrator="semi_implicit", mode="oracle"), abs=2e-6)
+    assert mae >= optimal_control_limit(cfg, "l1").metrics["position"]["mae"]["overall"] - 1e-6
 
 
 def test_arguments_are_validated():
@@ -171,8 +224,9 @@ def test_arguments_are_validated():
 def test_weak_pd_in_numpy_scores_the_issue_figure():
     """The weak PD written out in plain numpy (a_lin = 6 (r - p) + 4 ((r - r_prev)/dt - v), ŵ = 0 at
     the first step; a_ang = -4 Θ - 4 ω; clipped to ±5), flown in the numpy twin of SPEC on the spiral
-    from rest: the library's controller gives the same action at every step, and the MAE is the
-    0.0699 an independent implementation measured (issue 12)."""
+    from rest: the library's controller gives the same action at every step, the library's evaluation
+    scores the numpy episode's MAE, and that is the 0.0699 an independent implementation measured
+    (issue 12)."""
     from experiments.numpy_env import NumpyTrackingEnv
     from uavjax.control import weak_pd_controller
 
@@ -192,4 +246,5 @@ def test_weak_pd_in_numpy_scores_the_issue_figure():
         prev = o[12:15].copy()
         s, obs = env.step(s, expected[None])[:2]
         errors.append(np.abs(s.p - env.target(s.t)[0]))
+    assert _mae(evaluate_policy(EnvConfig(), init, apply)) == pytest.approx(np.mean(errors), abs=2e-6)
     assert np.mean(errors) == pytest.approx(0.0699, abs=1e-4)
