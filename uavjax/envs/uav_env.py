@@ -48,24 +48,13 @@ def compute_once(x: jax.Array) -> jax.Array:
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-    """Everything that defines one tracking task (docs/task.md §2, §5). Validated at construction.
+    """Everything that defines one tracking task (docs/task.md §2, §5), validated at construction.
 
-    Attributes:
-      dt, episode_steps: step length (s) and steps per episode N (a time limit).
-      trajectory, trajectory_params: a registered reference family and overrides of its parameters.
-      reward_scale: λ in ``r_t = -λ · mean_i |p_{t+1,i} - p_ref,i|``.
-      action_noise_std: σ of the Gaussian added per step and element to the action before clipping.
-      integrator: ``"explicit"`` (the paper's equations) or ``"semi_implicit"``.
-      initial_state: ``"rest"`` or ``"random_offset"`` (position uniform in ``±initial_position_range``
-        m and velocity in ``±initial_velocity_range`` m/s per axis; attitude and rates zero).
-      reference_distribution: ``"none"`` or ``"train"`` (with ``trajectory="mixture"``: every reset
-        draws family and parameters from :mod:`uavjax.envs.reference_distribution`).
-
-    Disturbances (off by default; :mod:`uavjax.envs.disturbances` gives the order and the math):
-    ``observation_noise_std`` (one std or 15, in the observation's units; state and reward exact),
-    ``wind_acceleration`` (m/s², after the ±5 clip), gusts ``Σ_k A_k sin(2π f_k t + φ_ik)`` from
-    ``wind_gust_amplitude``/``wind_gust_frequency`` (phases drawn per episode), ``action_delay_steps``
-    n (zeros before), ``action_gain`` ``g₀`` and ``action_gain_range`` r (``g₀ + U[-r, r]`` per episode).
+    ``reward_scale`` is λ in ``r_t = -λ · mean_i |p_{t+1,i} - p_ref,i|``; ``action_noise_std`` σ of the
+    Gaussian added to the action before the clip; ``initial_state="random_offset"`` draws position and
+    velocity uniformly within ``±initial_position_range`` m, ``±initial_velocity_range`` m/s per axis;
+    ``reference_distribution="train"`` (with ``trajectory="mixture"``) draws the reference per reset.
+    The disturbance fields are off by default (:mod:`uavjax.envs.disturbances`).
     """
 
     dt: float = 0.1
@@ -128,8 +117,7 @@ class EnvConfig:
         return self.replace(**{name: getattr(defaults, name) for name in DISTURBANCE_FIELDS})
 
     def evaluation_config(self) -> "EnvConfig":
-        """The deterministic evaluation task of this training task: from rest, every disturbance
-        off, the fixed reference ``trajectory`` with ``trajectory_params``."""
+        """The deterministic evaluation task: from rest, no disturbance, the fixed reference."""
         return self.without_disturbances().replace(initial_state="rest", reference_distribution="none")
 
     @property
@@ -143,16 +131,14 @@ class EnvConfig:
         return dataclasses.replace(self, **overrides)
 
     def to_dict(self) -> dict:
-        """The fields as JSON data: tuples as lists, ``trajectory_params`` as a mapping (the form
-        stored in every config and result file)."""
+        """The fields as JSON data (tuples as lists, ``trajectory_params`` a mapping)."""
         d = dataclasses.asdict(self)
         d["trajectory_params"] = dict(self.trajectory_params)
         return {k: _lists(v) for k, v in d.items()}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "EnvConfig":
-        """The config of a :meth:`to_dict` output; a missing field takes its default, an unknown
-        field or a bad value is a ``ConfigError`` naming it."""
+        """The config of a :meth:`to_dict` output (missing fields default; bad ones: ``ConfigError``)."""
         if not isinstance(d, Mapping):
             raise ConfigError(f"an EnvConfig dict is expected, got {type(d).__name__}")
         check_known_fields("EnvConfig", cls, d)
@@ -172,12 +158,9 @@ DISTURBANCE_FIELDS: tuple[str, ...] = (
 class UAVTrackingEnv(Env):
     """Trajectory tracking with the paper's UAV model, in brax's ``Env`` API.
 
-    ``obs`` at step t is ``[p_t, v_t, Θ_t, ω_t, p_ref(t·dt)]``; the reward of step t → t+1 is
-    ``-λ · mean_i |p_{t+1,i} - p_ref,i((t+1)·dt)|``; ``done`` is 1.0 after ``episode_steps`` steps, a
-    time limit (``info["truncation"]`` too: bootstrap through it). ``info`` holds ``target_position``,
-    ``target_velocity``, ``step``, ``rng``, ``reference_params`` (float32, so a wrapper may draw them),
-    ``disturbance`` (episode state, if any) and ``nonfinite_action``: 1.0 where a NaN/inf action element
-    was replaced by 0 (the state stays finite) so that a trainer can stop and report it.
+    ``obs`` at step t is ``[p_t, v_t, Θ_t, ω_t, p_ref(t·dt)]``, the reward of t → t+1
+    ``-λ · mean_i |p_{t+1,i} - p_ref,i((t+1)·dt)|``; ``done`` after ``episode_steps`` is a time limit
+    (``info["truncation"]``). NaN/inf action elements become 0, flagged in ``info["nonfinite_action"]``.
     """
 
     def __init__(self, config: EnvConfig | None = None, **overrides: Any):
@@ -211,8 +194,7 @@ class UAVTrackingEnv(Env):
 
     def reset_to(self, physical: UAVState, reference_params: Mapping[str, jax.Array],
                  rng: jax.Array) -> State:
-        """Start an episode at step 0 from a given state and reference parameters (per-episode
-        disturbance draws and the first observation noise come from ``rng``)."""
+        """Start an episode at step 0 from a given state and reference parameters."""
         ref = self.reference.fn(jnp.float32(0.0), **reference_params)
         zero = jnp.float32(0.0)
         extra = {}
@@ -321,8 +303,7 @@ ENV_PRESETS: dict[str, EnvConfig] = {"paper": EnvConfig()}
 
 
 def make_env(name: str = "paper", **overrides: Any) -> UAVTrackingEnv:
-    """The environment preset ``name`` with config fields overridden, e.g.
-    ``make_env("paper", trajectory="spiral", dt=0.05, episode_steps=400, action_noise_std=0.5)``."""
+    """The environment preset ``name`` with config fields overridden, e.g. ``make_env("paper", dt=0.05)``."""
     if name not in ENV_PRESETS:
         raise ValueError(f"unknown environment {name!r}; known environments: {sorted(ENV_PRESETS)}")
     return UAVTrackingEnv(ENV_PRESETS[name].replace(**overrides))
