@@ -1,10 +1,6 @@
-"""Expert demonstrations for behaviour cloning (paper Algorithm 1, Phase 1).
-
-An :class:`ExpertDataset` keeps whole episodes (``observations [M, N, obs]``, ``actions [M, N, A]``), so
-one dataset serves any window length k; windows are cut at sampling time by the replay buffer's rule
-(docs/task.md §2). Collection is DAgger-style: the executed action is the expert's plus Gaussian noise
-(covering the states a slightly wrong student visits), labelled with the expert's clean action.
-:func:`build` makes every dataset; :func:`load_or_build` reuses a saved one whose metadata matches.
+"""Expert demonstrations for behaviour cloning (paper Algorithm 1, Phase 1): whole episodes, windowed at
+sampling time by the replay buffer's rule (docs/task.md §2), collected DAgger-style (executed with
+noise, labelled with the expert's clean action). :func:`load_or_build` reuses a matching saved set.
 """
 from __future__ import annotations
 
@@ -91,10 +87,9 @@ def collect(env, init, apply, key: jax.Array, num_episodes: int,
 
 def relabel(env, expert: "Expert", student: "Expert", key: jax.Array, num_episodes: int,
             expert_share: float = 0.5, execution_noise_std: float = 0.0) -> tuple[ExpertDataset, np.ndarray]:
-    """DAgger episodes (Ross et al. 2011): the executed action is the expert's with probability
-    ``expert_share``, else the student's (plus noise, clipped); every visited state is labelled with the
-    expert's clean action. Returns the dataset and ``[num_episodes]`` bool, True where the episode
-    crashed (its later rows repeat the crash state)."""
+    """DAgger episodes (Ross et al. 2011): the expert's action executed with probability ``expert_share``,
+    else the student's, every state labelled by the expert. Returns the dataset and ``[num_episodes]``
+    bool, True where the episode crashed (its later rows repeat the crash state)."""
     bound = task_of(env.config).action_bound
     _, e_init, e_apply = expert
     _, s_init, s_apply = student
@@ -187,8 +182,7 @@ random offsets (the states a student that is slightly off visits)."""
 
 
 def pd_expert(env_config: EnvConfig, gains=None, name: str = "PD (observation-only)") -> Expert:
-    """The observation-only PD controller of :mod:`uavjax.control` (``gains``: its default deadbeat
-    gains, or e.g. :func:`~uavjax.control.linear_pd_gains`) as an expert."""
+    """The observation-only PD of :mod:`uavjax.control` (default deadbeat ``gains``) as an expert."""
     from uavjax import control
 
     return (name, *control.pd_controller(env_config, "observation", gains))
@@ -213,8 +207,7 @@ def experts_for(env_config) -> dict[str, str]:
 
 
 def controller_expert(name: str, env_config) -> Expert:
-    """The controller ``name`` of :func:`experts_for` ``env_config``'s task, built for it (its dt;
-    on the quadrotor its nominal vehicle and observation layout)."""
+    """The controller ``name`` of :func:`experts_for` ``env_config``'s task, built for that task."""
     from uavjax import control
 
     known = experts_for(env_config)
@@ -238,8 +231,7 @@ def from_policy(policy, name: str | None = None) -> Expert:
 
 
 def episode_counts(num_episodes: int, num_sources: int) -> list[int]:
-    """Episodes per block (source, start) of :func:`build`, sources outer, :data:`STARTS` inner, as
-    even as possible (the first blocks take the remainder; a (source, noise level) pair is one source)."""
+    """Episodes per (source, start) block of :func:`build`, as even as possible, the first take the rest."""
     blocks = num_sources * len(STARTS)
     return [num_episodes // blocks + (1 if i < num_episodes % blocks else 0) for i in range(blocks)]
 
@@ -281,14 +273,10 @@ def build(env_config, sources: Sequence[Expert], num_episodes: int, *,
           execution_noise_std: float | Sequence[float] | None = None, seed: int = 0,
           description: str | None = None,
           metadata: Mapping[str, Any] | None = None) -> ExpertDataset:
-    """``num_episodes`` DAgger-style episodes of the ``sources`` on the task of ``env_config`` (its own
-    action noise off), split evenly over the blocks (source, noise level, start of the task's
-    ``expert_starts``); block ``i`` is collected from ``PRNGKey(1000 · seed + i)``.
-
-    ``execution_noise_std`` defaults to the task's ``expert_noise``; several levels are collected in
-    equal shares (low noise stays on the expert's path, high noise shows its answer to a student's
-    errors: DART, Laskey et al. 2017). The metadata holds ``metadata``, the description, the
-    collection ``env``, ``num_episodes``, ``execution_noise_std`` and ``starts`` (episodes per start).
+    """``num_episodes`` DAgger-style episodes of ``sources`` on ``env_config``'s task (its own action
+    noise off), split evenly over (source, noise level, start) blocks, block ``i`` from
+    ``PRNGKey(1000 · seed + i)``. Several ``execution_noise_std`` levels are collected in equal shares
+    (low noise stays on the expert's path, high shows its answer to errors: DART, Laskey et al. 2017).
     """
     if not sources:
         raise ValueError("build needs at least one expert")
@@ -331,14 +319,12 @@ def _normal(value: Any) -> Any:
 
 
 def metadata_matches(metadata: Mapping[str, Any], wanted: Mapping[str, Any]) -> bool:
-    """Whether a dataset's ``metadata`` holds every ``wanted`` item (as JSON data; EnvConfig dicts
-    compare as configs): the one rule by which a saved dataset is reused."""
+    """Whether ``metadata`` holds every ``wanted`` item (as JSON; EnvConfig dicts as configs)."""
     return all(k in metadata and _normal(metadata[k]) == _normal(v) for k, v in wanted.items())
 
 
 def find(path: str | os.PathLike, wanted: Mapping[str, Any]) -> ExpertDataset | None:
-    """The dataset saved at ``path`` if it loads and :func:`metadata_matches` ``wanted``, else
-    ``None`` (missing, damaged or of other settings)."""
+    """The dataset at ``path`` if it loads and :func:`metadata_matches` ``wanted``, else ``None``."""
     if not Path(path).exists():
         return None
     try:
@@ -350,9 +336,8 @@ def find(path: str | os.PathLike, wanted: Mapping[str, Any]) -> ExpertDataset | 
 
 def load_or_build(path: str | os.PathLike, wanted: Mapping[str, Any], make: Callable[[], ExpertDataset],
                   *, reuse: bool = True) -> tuple[ExpertDataset, bool]:
-    """``(dataset, reused)``: the dataset at ``path`` if ``reuse`` and :func:`find` accepts it; else
-    ``make()`` with ``wanted`` added to its metadata, saved to ``path`` (directories created) and
-    loaded back (so a run uses exactly the bytes on disk)."""
+    """``(dataset, reused)``: the dataset at ``path`` if ``reuse`` and :func:`find` accepts it, else
+    ``make()`` (+ ``wanted`` metadata) saved there and loaded back, so a run uses the bytes on disk."""
     if reuse:
         dataset = find(path, wanted)
         if dataset is not None:

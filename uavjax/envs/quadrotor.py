@@ -14,11 +14,9 @@ last_action           4     ``u_{t-1}`` as applied; at reset the nominal hover c
 preview               3K    ``p_ref((t + n_k)·dt) - p_ref(t·dt)`` for ``n_k`` in preview_steps, m
 ====================  ====  =================================================================
 
-``privileged_observation=True`` appends the critic's 16 extras (``PRIVILEGED_LAYOUT``: true thrusts,
-parameter ratios to nominal minus 1, force over ``m g``), not counted by ``actor_observation_size``.
-Reward of step t → t+1: minus the :class:`QuadrotorConfig` cost at the post-step state and target,
-minus ``termination_penalty`` on a crash (position error above ``max_position_error`` or height below
-``ground_height``); ``done`` at a crash or the time limit, ``info["truncation"]`` only for the latter.
+``privileged_observation=True`` appends the critic's 16 extras (``PRIVILEGED_LAYOUT``). The reward
+is minus the :class:`QuadrotorConfig` cost after the step, minus ``termination_penalty`` on a crash
+(``done``; ``info["truncation"]`` marks the time limit only).
 """
 from __future__ import annotations
 
@@ -76,8 +74,7 @@ def observation_layout(config: QuadrotorConfig) -> dict[str, slice]:
 
 
 def observation_scale(config: QuadrotorConfig) -> tuple[float, ...]:
-    """A typical magnitude of each actor observation element, for networks that divide by it (a
-    preview offset: ``2 m/s × its look-ahead time``, the reference's mean velocity in units of 2 m/s)."""
+    """A typical magnitude of each actor observation element (a preview: 2 m/s × its look-ahead time)."""
     scale = [0.1] * 3 + [0.5] * 3 + [1.0] * 9 + [2.0] * 3 + [1.0] * 4
     for t in config.preview_times:
         scale += [2.0 * t] * 3
@@ -296,8 +293,7 @@ class QuadrotorEnv(Env):
         )
 
     def _reference_of(self, info) -> tuple[qref.Harmonic, tuple[jax.Array, jax.Array]]:
-        """The episode's reference coefficients and preview basis: compile-time constants for a
-        fixed reference (so that XLA folds zero amplitudes and known rates), else from ``info``."""
+        """The reference coefficients and preview basis: constants for a fixed reference (XLA folds them)."""
         if self.config.reference_distribution == "none":
             return self._reference, self._preview_basis
         return info["reference"], info["preview_basis"]
@@ -349,8 +345,7 @@ class QuadrotorEnv(Env):
                 force / (cfg.mass * cfg.gravity)]
 
     def _observation(self, scalars: list, y, params: qd.QuadParams, force: jax.Array) -> jax.Array:
-        """The observation from its actor part as scalars in layout order (one concatenation: assembled
-        vectors made XLA evaluate selects per element) and the privileged part."""
+        """The observation from its actor scalars (one concatenation: assembled vectors cost selects)."""
         parts = [jnp.asarray(x, jnp.float32)[None] for x in scalars]
         thrust = jnp.concatenate([x[None] for x in y[13:17]]) if self.config.privileged_observation \
             else None
@@ -358,8 +353,7 @@ class QuadrotorEnv(Env):
 
 
 def _target_components(reference: qref.Harmonic, basis, t, preview_times):
-    """Per-axis target scalars at ``t``, ``((p, v, a), previews)`` as :func:`qref.evaluate` and
-    :func:`qref.preview_offsets` give them, sharing one sin/cos per axis."""
+    """Per-axis target scalars ``((p, v, a), previews)`` at ``t``, sharing one sin/cos per axis."""
     s, c = sincos(reference.rate * t + reference.phase)
     s, c = compute_once(s), compute_once(c)
     r, r1, r2, _, rho = qref.ramp_terms(reference.ramp, t)

@@ -53,11 +53,8 @@ def mixer_matrix(arm: float = ARM, torque_ratio: float = TORQUE_RATIO) -> np.nda
 
 @struct.dataclass
 class QuadParams:
-    """Physical parameters of one vehicle; float32 leaves, so they can be drawn per episode.
-
-    ``mass`` m (kg), ``inertia`` (3,) diag J (kg m²), ``max_thrust`` (4,) f_max (N),
-    ``motor_time_constant`` τ_m (s), ``arm`` a (m), ``torque_ratio`` κ (m), ``gravity`` g (m/s²).
-    """
+    """Physical parameters of one vehicle (float32 leaves, drawable per episode): ``mass`` (kg), ``inertia``
+    diag J (3,), ``max_thrust`` f_max (4,), ``motor_time_constant`` τ_m, ``arm`` a, ``torque_ratio`` κ."""
 
     mass: jax.Array
     inertia: jax.Array
@@ -96,12 +93,8 @@ COMPONENTS: tuple[str, ...] = sum(VECTOR_FIELDS.values(), ())
 @functools.partial(jax.tree_util.register_dataclass, data_fields=list(COMPONENTS), meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class QuadState:
-    """Physical state of one vehicle, one leaf per scalar component (leading batch axes allowed).
-
-    Vector properties ``position``, ``velocity``, ``quaternion``, ``body_rate``, ``thrust`` (units as in
-    the module docstring) are assembled on access; per-component leaves keep a batch 17 contiguous
-    arrays, which XLA's CPU kernels read with vector loads. :meth:`replace` takes vectors or components.
-    """
+    """Physical state of one vehicle, one leaf per scalar component (a batch is 17 contiguous arrays,
+    read with vector loads); the vectors ``position`` … ``thrust`` are assembled on access."""
 
     px: jax.Array
     py: jax.Array
@@ -187,8 +180,7 @@ def _split(vectors: dict) -> dict:
 
 
 def assemble(*components: jax.Array) -> jax.Array:
-    """Stack scalar (batch-shaped) components along a new last axis, as a chain of selects:
-    ``jnp.stack`` along the minor axis compiles on CPU to transposes of the batch."""
+    """Stack scalar components along a new last axis by selects (``jnp.stack`` transposes the batch)."""
     parts = [jnp.asarray(c)[..., None] for c in components]
     axis = jnp.arange(len(parts))
     out = parts[-1]
@@ -308,11 +300,8 @@ def step_components(y, thrust_command, params: QuadParams, dt, substeps: int = 1
 
 def step(state: QuadState, thrust_command: jax.Array, params: QuadParams, dt: float,
          substeps: int = 1, external_force: jax.Array | None = None) -> QuadState:
-    """Advance by ``dt`` s: ``substeps`` (static) RK4 steps, command and force held.
-
-    ``thrust_command`` ``(4,)`` N, finite, clipped to ``[0, f_max]`` once per call; ``params`` may be
-    traced; ``external_force`` an optional ``(3,)`` world-frame force d in N.
-    """
+    """Advance by ``dt`` s: ``substeps`` (static) RK4 steps with ``thrust_command`` ``(4,)`` (N, finite,
+    clipped to ``[0, f_max]``) and the optional world-frame ``external_force`` ``(3,)`` held."""
     if not (isinstance(substeps, int) and substeps >= 1):
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
     force = (0.0, 0.0, 0.0) if external_force is None else tuple(
