@@ -9,11 +9,10 @@ PD + feedforward on that trajectory, one step ahead (the action at t can no long
     s = sign(x) · min(kp/kd · |x|, G(|x|)),   G(d) = -λ·A·dt + sqrt((λ·A·dt)² + 2·A·d)
     a = clip(f_t + kd · (s - (v_t - w_t)), ±5)
 
-Linear-regime poles: the roots of ``z² - (2 - kp·dt² - kd·dt)·z + (1 - kd·dt)``. ``G`` is the speed from
-which braking at ``A`` stops within ``d``, so deadbeat gains do not overshoot once the ±5 clip bites.
-Attitude: the same law driving Θ, ω to 0 (no feedforward, angle wrapped). Mode ``"oracle"`` evaluates
-the analytic reference at ``(t+σ)·dt`` (velocity at the midpoint); ``"observation"`` extrapolates the
-observed target, ``r̂_{t+k} = r_t + k·∇ + k(k+1)/2·∇²`` with backward differences (0 until seen).
+Linear-regime poles: roots of ``z² - (2 - kp·dt² - kd·dt)·z + (1 - kd·dt)``; ``G``, the speed from which
+braking at ``A`` stops within ``d``, keeps deadbeat gains from overshooting at the ±5 clip. Attitude: the
+same law to 0. ``"oracle"`` evaluates the analytic reference; ``"observation"`` extrapolates the seen
+target, ``r̂_{t+k} = r_t + k·∇ + k(k+1)/2·∇²``.
 """
 from __future__ import annotations
 
@@ -83,8 +82,7 @@ def linear_pd_gains(dt: float, pole_rate: float = LINEAR_POLE_RATE) -> PDGains:
 
 
 class PDCarry(NamedTuple):
-    """Controller memory: ``step`` (int32 t: the oracle's clock, the observer's count of targets
-    seen) and the observed targets of the previous two steps (m)."""
+    """Controller memory: ``step`` (int32) and the observed targets of the previous two steps (m)."""
 
     step: jax.Array
     prev_target: jax.Array
@@ -118,12 +116,9 @@ def pd_controller(
     reference_params: Mapping[str, Any] | None = None,
     order: int = 2,
 ) -> tuple[Callable[[jax.Array], PDCarry], Callable[[PDCarry, jax.Array], tuple[jax.Array, PDCarry]]]:
-    """PD + feedforward tracker for ``env_config``'s task (``dt``, ``integrator``; the oracle also
-    reads the trajectory), as ``init(first_obs) -> PDCarry``, ``apply(carry, obs) -> (action (6,), carry)``.
-
-    ``gains`` default to :func:`pd_gains` ``(dt)``; ``reference_params`` (oracle only, may be traced)
-    override the config's; ``order`` (observation only) is the target extrapolation order (0, 1, 2).
-    """
+    """PD + feedforward tracker for ``env_config``'s task as ``(init, apply)`` (action (6,)); ``gains``
+    default to :func:`pd_gains` ``(dt)``, ``reference_params`` (oracle, may be traced) override the
+    config's, ``order`` (observation) is the target extrapolation order (0, 1, 2)."""
     config = _config_of(env_config)
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -216,9 +211,8 @@ def evaluate_policy(
     num_episodes: int = 1,
     **overrides: Any,
 ) -> dict:
-    """docs/task.md §4 metrics of ``(init, apply)`` on a fresh env of ``env_config`` (+ ``overrides``),
-    averaged over episodes keyed ``seed … seed + num_episodes - 1`` (:func:`evaluation.episode_keys`),
-    as Python floats (:func:`uavjax.metrics.tracking_metrics` plus ``"return"``)."""
+    """docs/task.md §4 metrics (Python floats, plus ``"return"``) of ``(init, apply)`` on a fresh env of
+    ``env_config`` (+ ``overrides``), averaged over episodes keyed ``seed … seed + num_episodes - 1``."""
     config = _config_of(env_config)
     if overrides:
         config = config.replace(**overrides)

@@ -1,8 +1,5 @@
-"""Actor and critic networks (flax linen) over a window ``(..., k, obs)`` of observations, oldest first.
-
-A fixed feature map (:func:`frame_features`) re-parameterises each frame to order-one numbers, adding
-the target's displacement divided by the network's ``dt`` so that it reads as a velocity at any sample
-time (a policy trained at dt 0.1 runs at dt 0.05 with inputs of unchanged meaning).
+"""Actor and critic networks (flax linen) over a window ``(..., k, obs)`` of observations, oldest first;
+the target's displacement is divided by the network's ``dt``, so inputs keep their meaning at any ``dt``.
 """
 from __future__ import annotations
 
@@ -74,11 +71,9 @@ class MLP(nn.Module):
 
 
 class VelocityFeedback(nn.Module):
-    """Learnable linear velocity feedback into the linear-acceleration pre-activations, started as a
-    damper ``-(damping / bound)·I`` so that ``bound·tanh(·)`` begins at ``a_lin ≈ -damping·v``.
-
-    A zero-initialised actor learns the position gain before any damping and swings out past the
-    spiral; with the damper first, a vehicle at rest stays at rest and every gain learnt is damped."""
+    """Learnable velocity feedback into the linear pre-activations, started as the damper ``-(damping /
+    bound)·I`` (``a_lin ≈ -damping·v``): a zero-initialised actor would learn the position gain first
+    and swing out past the spiral."""
 
     damping: float
     action_size: int
@@ -100,8 +95,7 @@ def _velocity(features: jax.Array) -> jax.Array:
 
 
 class MLPActor(nn.Module):
-    """``π(window) = bound·tanh(MLP(features of the newest frame))``; task fields as in
-    :class:`uavjax.envs.tasks.Task` (defaults: the paper's 6 actions in ±5)."""
+    """``π(window) = bound·tanh(MLP(features of the newest frame))``."""
 
     hidden: Sequence[int] = (64, 64)
     last_layer_scale: float = 0.01
@@ -168,8 +162,7 @@ class _LSTMCellParams(nn.Module):
 
 
 def lstm_last_hidden(w_x: jax.Array, w_h: jax.Array, b: jax.Array, x: jax.Array) -> jax.Array:
-    """``h_k`` of the LSTM above run over ``x [N, k, d]`` from ``h = c = 0``; fused parameters
-    ``w_x [d, 4H]``, ``w_h [H, 4H]``, ``b [4H]`` in gate order i, f, g, o. Returns ``[N, H]``."""
+    """``h_k`` ``[N, H]`` of the LSTM above over ``x [N, k, d]`` from ``h = c = 0`` (fused parameters)."""
     hidden = w_h.shape[0]
     if (x.ndim != 3 or w_x.shape != (x.shape[-1], 4 * hidden) or w_h.shape != (hidden, 4 * hidden)
             or b.shape != (4 * hidden,)):
@@ -199,8 +192,7 @@ class LSTMEncoder(nn.Module):
 
 
 class LSTMActor(nn.Module):
-    """The paper's LSTM actor: the LSTM's last hidden state ``h_t`` and the newest frame into an MLP
-    head, ``bound·tanh`` out; :meth:`encode` gives ``h_t``. Task fields as in :class:`MLPActor`."""
+    """The paper's LSTM actor: last hidden state ``h_t`` (:meth:`encode`) and newest frame into an MLP."""
 
     lstm_size: int = 32
     hidden: Sequence[int] = (64,)
@@ -250,11 +242,9 @@ class Critic(nn.Module):
 
 def window_inputs(window: jax.Array, dt: float, input_scale: tuple[float, ...] | None = None,
                   history: str = "full") -> jax.Array:
-    """The critic's flattened encoding of a window. ``history="full"``: every frame's features (plus,
-    with ``input_scale``, the privileged numbers after the actor's part). ``"target"`` (paper frames):
-    the newest frame's features, then per older frame only ``[p_t - p_ref,τ, p_ref,τ, Δp_ref,τ/dt]``
-    (``18 + 9(k - 1)`` numbers): older vehicle states reveal the previous action, which correlates with
-    the behaviour's next one, and the state is Markov in the newest frame anyway."""
+    """The critic's flattened encoding of a window: ``"full"`` every frame's features (and any privileged
+    extras); ``"target"`` the newest frame's, then only the target part ``[p_t - p_ref,τ, p_ref,τ,
+    Δp_ref,τ/dt]`` of older frames, whose vehicle states would reveal the behaviour's previous action."""
     if history == "target":
         if input_scale is not None:
             raise ValueError("window_inputs: history 'target' needs the paper's frames (input_scale None)")

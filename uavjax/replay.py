@@ -25,12 +25,8 @@ _OPTIONAL = ("terminal",)  # zeros when a batch leaves it out (a task whose epis
 
 @struct.dataclass
 class ReplayState:
-    """Ring buffer state (a pytree): ``[capacity_steps, num_envs, ...]`` arrays and int32 scalars.
-
-    ``next_obs`` follows the step (the final observation at a time-limit end); ``done`` marks any
-    episode end, ``terminal`` only a crash (no bootstrap); ``step`` is the episode step of ``obs``;
-    ``insert_index`` is the next row to write, ``size`` the rows filled.
-    """
+    """Ring buffer state: ``[capacity_steps, num_envs, ...]`` arrays (``done`` any episode end,
+    ``terminal`` a crash only, ``step`` the episode step of ``obs``) and int32 ``insert_index``, ``size``."""
 
     obs: jax.Array
     action: jax.Array
@@ -65,11 +61,8 @@ class Transition(NamedTuple):
 
 
 class Batch(NamedTuple):
-    """``B`` sampled transitions with ``k``-observation windows ``[B, k, obs_size]``, oldest first.
-
-    For n-step samples ``horizon`` ``[B]`` is the span ``m``, ``reward = Σ_{i<m} γ^i r_{t+i}`` and
-    ``next_obs_window``/``done``/``terminal`` are those of step ``t+m-1`` (bootstrap with ``γ^m``).
-    """
+    """``B`` sampled transitions with windows ``[B, k, obs_size]``, oldest first; n-step samples span
+    ``horizon`` m steps: ``reward = Σ_{i<m} γ^i r_{t+i}``, the rest from step ``t+m-1`` (bootstrap ``γ^m``)."""
 
     obs_window: jax.Array
     action: jax.Array
@@ -121,8 +114,7 @@ def _as_fields(batch: Transition | Mapping[str, Any]) -> dict[str, Any]:
 
 
 def add_many(state: ReplayState, batch: Transition | Mapping[str, Any]) -> ReplayState:
-    """Append a time-major chunk of ``T`` rows (``1 <= T <= capacity_steps``), overwriting the
-    oldest rows; values are cast to the stored dtypes."""
+    """Append ``T`` rows (``1 <= T <= capacity_steps``), overwriting the oldest; values cast to dtype."""
     fields = _as_fields(batch)
     c, n = state.capacity_steps, state.num_envs
     t = jnp.shape(fields["obs"])[0] if jnp.ndim(fields["obs"]) >= 1 else None
@@ -217,12 +209,8 @@ def _n_step(state: ReplayState, position: jax.Array, env: jax.Array, window: int
 
 def sample(state: ReplayState, key: jax.Array, batch_size: int, window: int, n_step: int = 1,
            gamma=None) -> Batch:
-    """Draw ``batch_size`` transitions uniformly (with replacement) over filled rows × envs.
-
-    ``batch_size``, ``window`` (k) and ``n_step`` are static ints. From an empty buffer every float
-    field is NaN, so check :func:`can_sample` first. ``n_step > 1`` (needs ``gamma``) spans the
-    ``m <= n_step`` steps ``t … t+m-1`` that are stored and in the episode (see :class:`Batch`).
-    """
+    """Draw ``batch_size`` transitions uniformly with replacement over filled rows × envs (static ints;
+    NaN from an empty buffer: check :func:`can_sample`). ``n_step > 1`` needs ``gamma``."""
     b = _positive_int("batch_size", batch_size)
     k = _positive_int("window", window)
     n = _positive_int("n_step", n_step)
