@@ -210,7 +210,8 @@ def _n_step(state: ReplayState, position: jax.Array, env: jax.Array, window: int
 def sample(state: ReplayState, key: jax.Array, batch_size: int, window: int, n_step: int = 1,
            gamma=None) -> Batch:
     """Draw ``batch_size`` transitions uniformly with replacement over filled rows × envs (static ints;
-    NaN from an empty buffer: check :func:`can_sample`). ``n_step > 1`` needs ``gamma``."""
+    NaN from an empty buffer: check :func:`can_sample`). ``n_step > 1`` (needs ``gamma``) stops early at
+    an episode end or the newest stored row."""
     b = _positive_int("batch_size", batch_size)
     k = _positive_int("window", window)
     n = _positive_int("n_step", n_step)
