@@ -1,9 +1,5 @@
-"""Trained actors on disk, and loaded back as controllers with numpy in and out.
-
-A saved policy is a directory: ``actor.msgpack`` (flax ``to_bytes``, no pickle) and ``policy.json``
-(format version, network description, the full :class:`~uavjax.config.TrainConfig`, metadata, the
-SHA-256 of ``actor.msgpack``). :func:`load_policy` checks it all and raises :class:`PolicyError`
-otherwise; the LSTM window is the carry, k copies of the first observation at reset (docs/task.md §2).
+"""Trained actors on disk (``actor.msgpack``, no pickle, and ``policy.json``: network, full
+:class:`~uavjax.config.TrainConfig`, metadata, SHA-256), loaded back as numpy-in, numpy-out controllers.
 """
 from __future__ import annotations
 
@@ -72,9 +68,8 @@ def _compare(got: dict, want: dict) -> str | None:
 
 def save_policy(path: str | os.PathLike, trainer_config: TrainConfig, actor_params: Any,
                 metadata: dict | None = None) -> Path:
-    """Write one seed's ``actor_params`` of a ``trainer_config`` run to the directory ``path``, with
-    JSON-able ``metadata``. ``policy.json`` (holding the parameters' digest) is renamed into place
-    last, so an interrupted save is never mistaken for a complete one. Returns ``path``."""
+    """Write one seed's ``actor_params`` of a ``trainer_config`` run to the directory ``path``;
+    ``policy.json`` (with the digest) goes last, so an interrupted save never looks complete."""
     if not isinstance(trainer_config, TrainConfig):
         raise TypeError(f"trainer_config must be a TrainConfig, got {type(trainer_config).__name__}")
     agent = _agent(trainer_config)
@@ -103,10 +98,8 @@ def save_policy(path: str | os.PathLike, trainer_config: TrainConfig, actor_para
 
 
 def load_policy(path: str | os.PathLike) -> "Policy":
-    """Load a policy of :func:`save_policy` from its directory, its ``policy.json`` or a run's seed
-    directory (``DIR/<algorithm>/seed_<i>``). ``FileNotFoundError`` if ``path`` does not exist;
-    :class:`PolicyError` if a file is missing or damaged, disagrees with the stored config's network
-    or holds non-finite parameters."""
+    """Load a policy from its directory, its ``policy.json`` or a run's seed directory; a
+    :class:`PolicyError` if anything is missing, damaged, inconsistent or non-finite."""
     path = Path(path)
     if path.is_file() and path.name == META_FILE:
         path = path.parent
@@ -173,11 +166,8 @@ def load_policy(path: str | os.PathLike) -> "Policy":
 
 class Policy:
     """A trained actor as a controller: ``reset(first_obs) -> carry``, ``act(carry, obs) -> (action,
-    carry)`` on numpy, one observation ``(obs,)`` or a batch ``(B, obs)`` (carry ``(..., k, obs)``).
-
-    :meth:`functional` gives the jittable ``(init, apply)`` form; the networks read the target's
-    motion per second, so :meth:`at_dt` runs the same policy at another sample time.
-    """
+    carry)`` on numpy, one observation or a batch; the carry is the window (k copies at reset).
+    :meth:`functional` gives the jittable form, :meth:`at_dt` the policy at another sample time."""
 
     def __init__(self, config: TrainConfig, actor_params: Any, metadata: dict | None = None,
                  path: Path | None = None, dt: float | None = None):
@@ -213,8 +203,7 @@ class Policy:
 
     @property
     def params_sha256(self) -> str | None:
-        """The SHA-256 of the saved parameters (``None`` if not loaded from disk): what identifies
-        a saved policy for data collected with it."""
+        """The SHA-256 of the saved parameters (``None`` if not loaded from disk)."""
         if self.path is None:
             return None
         return json.loads((self.path / META_FILE).read_text())["params_sha256"]
@@ -257,8 +246,7 @@ class Policy:
         return action, np.asarray(window)
 
     def functional(self, params: Any = None) -> tuple[Callable, Callable]:
-        """``(init, apply)`` on single observations (pure, jittable); ``params`` (e.g. traced) replace
-        the policy's own, so one compiled evaluation serves many policies of the same network."""
+        """``(init, apply)`` on single observations (jittable); ``params`` (e.g. traced) replace the own."""
         return self._window_policy(self.agent, self.params if params is None else params)
 
     def __repr__(self) -> str:

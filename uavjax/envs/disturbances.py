@@ -10,9 +10,8 @@ config). One step ``t → t+1`` with everything on, in order (m, s, m/s², rad/s
     v'      = v + (e_t,lin + w(t·dt))·dt,  w_i(t) = W_i + Σ_k A_k sin(2π f_k t + φ_ik)
     obs_t+1 = [p', v', Θ', ω', p_ref] + η_{t+1}       η ~ N(0, diag(s²)); state and reward exact
 
-Wind acts after the ±5 clip (the air pushes regardless of the motors); gust phases are drawn per
-episode and axis. Per-episode draws use a key split off only when needed, so the undisturbed task's
-keys are unchanged; per-step draws come from ``info["rng"]``.
+Wind acts after the ±5 clip (the air pushes regardless of the motors). Per-episode draws use a key
+split off only when needed, so the undisturbed task's keys are unchanged.
 """
 from __future__ import annotations
 
@@ -55,8 +54,7 @@ def normalise_vector(value: Any, size: int, *, scalar_ok: bool) -> float | tuple
 
 def state_noise_std(position: float = 0.0, velocity: float = 0.0, attitude: float = 0.0,
                     angular_velocity: float = 0.0, target: float = 0.0) -> tuple[float, ...]:
-    """A 15-element ``observation_noise_std`` from one std per observation group, e.g.
-    ``state_noise_std(0.05, 0.05, 0.01, 0.01)``: sensor noise on the state, the target exact."""
+    """A 15-element ``observation_noise_std`` from one std per observation group (target exact: 0)."""
     return tuple(float(v) for v in np.repeat([position, velocity, attitude, angular_velocity, target], 3))
 
 
@@ -93,8 +91,7 @@ def needs_episode_state(config) -> bool:
 
 
 def validate(config, check) -> None:
-    """Check and normalise the disturbance fields of an ``EnvConfig``; ``check(ok, field, value,
-    allowed)`` raises the config's error."""
+    """Check and normalise the disturbance fields of an ``EnvConfig`` (``check`` raises its error)."""
     set_ = lambda name, value: object.__setattr__(config, name, value)  # noqa: E731
 
     std = normalise_vector(config.observation_noise_std, OBSERVATION_NOISE_SIZE, scalar_ok=True)

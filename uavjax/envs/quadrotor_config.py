@@ -27,33 +27,20 @@ def _number(value: Any) -> bool:
 class QuadrotorConfig:
     """Everything that defines one quadrotor tracking task; validated, static under ``jit``.
 
-    Time: ``dt`` policy step (s), ``substeps`` RK4 steps per policy step, ``episode_steps`` (a time
-    limit). Reference (:mod:`uavjax.envs.quadrotor_references`): ``trajectory`` and its
-    ``trajectory_params``, or ``reference_distribution="train"`` (drawn per reset from
-    ``training_families``); ``preview_steps`` are the observation's look-ahead times in steps.
-
-    Vehicle: the nominal values the controllers are given (``mass`` kg, ``inertia`` kg m², ``arm`` m,
-    ``max_thrust`` N per motor, ``torque_ratio`` κ m, ``motor_time_constant`` τ_m s, ``gravity``); the
-    ``*_spread`` fields s ∈ [0, 1) draw each episode's vehicle as ``nominal·(1 + U[-s, s])`` (each axis
-    and motor apart). Force (world frame, N): ``external_force`` plus an Ornstein–Uhlenbeck force per
-    axis, ``d' = ρ d + σ √(1 - ρ²) ε``, ``ρ = exp(-dt / force_noise_correlation_time)``, σ
-    ``force_noise_std``, started from a stationary draw.
-
-    ``initial_state``: ``"reference"`` (on it at t = 0, with the attitude and rates its acceleration
-    and jerk need), ``"rest"`` (hovering level at its t = 0 position: the transient where saturation
-    and motor lag matter most) or ``"random"`` (``"reference"`` perturbed by uniform draws of the
-    ``initial_*_range`` half-widths; the tilt as a body-frame rotation vector).
-
-    Cost (``reward = -cost``, on the post-step state and target)::
+    The vehicle fields are the nominal values the controllers are given; each ``*_spread`` s ∈ [0, 1)
+    draws the episode's vehicle as ``nominal·(1 + U[-s, s])`` (axes and motors apart). The force is
+    ``external_force`` plus an Ornstein–Uhlenbeck force per axis, ``d' = ρ d + σ √(1 - ρ²) ε`` with
+    ``ρ = exp(-dt / force_noise_correlation_time)``, σ ``force_noise_std``, from a stationary draw.
+    ``initial_state``: ``"reference"`` (on it, with the attitude and rates its acceleration and jerk
+    need), ``"rest"`` (hovering at its start: the transient where saturation and motor lag matter) or
+    ``"random"`` (``"reference"`` perturbed within the ``initial_*_range`` half-widths). Cost::
 
         position_weight·|e_p|² + velocity_weight·|e_v|² + attitude_weight·(1 - b₃·b̂₃,ref)
         + yaw_weight·(1 - cos ψ) + action_rate_weight·|u_t - u_{t-1}|²
 
-    ``b̂₃,ref`` is the thrust direction the reference's acceleration needs; a termination
-    (``|e_p| > max_position_error`` or z below ``ground_height``) adds ``-termination_penalty``.
-    ``privileged_observation`` appends the critic's extras; ``integral_observation`` appends
-    ``dt·Σ_{s<t} e_p(s)``, the integral Lee's controller keeps, so that a policy can hold out a
-    mass or thrust error the same way.
+    on the post-step state (``b̂₃,ref`` the thrust direction the reference needs), plus
+    ``termination_penalty`` when ``|e_p| > max_position_error`` or z < ``ground_height``.
+    ``integral_observation`` appends ``dt·Σ_{s<t} e_p(s)``, the integral Lee's controller keeps.
     """
 
     dt: float = 0.01
@@ -214,8 +201,7 @@ class QuadrotorConfig:
         return dataclasses.replace(self, **overrides)
 
     def evaluation_config(self) -> "QuadrotorConfig":
-        """The deterministic evaluation task: the nominal vehicle without external force, started
-        on the fixed reference ``trajectory``/``trajectory_params``."""
+        """The deterministic evaluation task: the nominal vehicle, no force, started on the fixed reference."""
         return self.nominal().replace(reference_distribution="none", initial_state="reference")
 
     def to_dict(self) -> dict:
@@ -226,8 +212,7 @@ class QuadrotorConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "QuadrotorConfig":
-        """The config of a :meth:`to_dict` output; a missing field takes its default, an unknown
-        field or a bad value is a ``ConfigError`` naming it."""
+        """The config of a :meth:`to_dict` output (missing fields default; bad ones: ``ConfigError``)."""
         if not isinstance(d, Mapping):
             raise ConfigError(f"a QuadrotorConfig dict is expected, got {type(d).__name__}")
         _check_fields(d)

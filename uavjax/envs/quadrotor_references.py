@@ -5,13 +5,9 @@ Every family is one shape with different coefficients (:class:`Harmonic`), per a
     p_i(t) = c_i + r(t) A_i sin(w_i t + φ_i) + d_i ρ(t),   r(t) = s(t/T),   ρ(t) = ∫₀ᵗ r
 
 with the blend ``s(τ) = 35τ⁴ - 84τ⁵ + 70τ⁶ - 20τ⁷`` on [0, 1] (1 after; ``T = 0``: ``r = 1``), whose
-first three derivatives vanish at both ends: the reference starts at rest with zero acceleration and
-jerk, and its jerk stays continuous (the ramp adds up to about ``6.5 A/T²`` of acceleration). Since
-the shape is shared, drawing a family per episode is drawing coefficients (no ``lax.switch``).
-Families (m, s, rad): ``hover``, ``circle`` (``w = 2π/period``), ``helix`` (the circle climbing at
-``climb`` m/s) and ``figure8``, a lemniscate of Gerono ``(cx + a sin(wt + φ), cy + (a/2) sin(2wt + 2φ),
-h)`` with peak speed ``√2 a w`` and peak accelerations ``a w²`` (x), ``2 a w²`` (y). Preview offsets use
-``sin(θ + wτ) = sin θ cos wτ + cos θ sin wτ`` with ``cos wτ_k``, ``sin wτ_k`` once per episode.
+first three derivatives vanish at both ends: the reference starts at rest with a continuous jerk (the
+ramp adds up to about ``6.5 A/T²``). Drawing a family per episode is drawing coefficients. The
+figure-8 is a lemniscate of Gerono (peak speed ``√2 a w``, accelerations ``a w²``, ``2 a w²``).
 """
 from __future__ import annotations
 
@@ -233,8 +229,7 @@ def evaluation_references(steady: bool = False) -> dict[str, Harmonic]:
 
 
 def sample_training(key: jax.Array, families: tuple[str, ...] = FAMILIES) -> Harmonic:
-    """One reference drawn from :data:`TRAINING_DISTRIBUTION` (family uniform among ``families``, then
-    each parameter uniform), from one ``jax.random.uniform`` call whose layout ignores ``families``."""
+    """One reference drawn from :data:`TRAINING_DISTRIBUTION` (one uniform draw; layout fixed)."""
     sizes = [len(TRAINING_DISTRIBUTION[name]) for name in FAMILIES]
     u = jax.random.uniform(key, (2 + sum(sizes),))
     chosen = jnp.minimum(jnp.floor(u[0] * len(families)), len(families) - 1).astype(jnp.int32)
