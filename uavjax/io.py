@@ -65,8 +65,7 @@ def _fsync_directory(directory: Path) -> None:
 
 
 class atomic_text:
-    """``with atomic_text(path) as f:`` text written to ``f`` (a ``StringIO`` without newline
-    translation, for :mod:`csv`) replaces ``path`` atomically if the block raises nothing."""
+    """``with atomic_text(path) as f:`` text written to ``f`` replaces ``path`` atomically on success."""
 
     def __init__(self, path: str | os.PathLike):
         self.path, self.buffer = Path(path), _io.StringIO(newline="")
@@ -80,8 +79,7 @@ class atomic_text:
 
 
 def to_jsonable(obj: Any) -> Any:
-    """``obj`` with numpy/jax scalars and arrays as Python numbers and lists, tuples as lists (exact
-    for float32)."""
+    """``obj`` with numpy/jax values as Python numbers and lists, tuples as lists (exact for float32)."""
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

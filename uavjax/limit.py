@@ -1,12 +1,9 @@
 """The optimal-control limit of the tracking task: the best any controller can do (docs/task.md §6).
 
-The paper's UAV position is linear in the linear accelerations, axis by axis: the post-step positions
-are ``p = c + M a`` with ``M`` lower-triangular (:func:`position_map`; explicit Euler
-``p_{t+1} = p_0 + (t+1)·dt·v_0 + dt² Σ_{s<t} (t - s)·a_s``, semi-implicit ``Σ_{s≤t} (t + 1 - s)·a_s``).
-Over all actions within ±5, ``objective="l1"`` minimises ``Σ_t |p_{t+1} - p_ref|`` (an LP, HiGHS: the
-bound on any controller's position MAE) and ``"l2"`` minimises ``Σ_t (p_{t+1} - p_ref)²`` (bounded
-least squares: the RMSE bound). Noise-free, float64, with the reference evaluated by the env's own
-float32 function.
+The paper's UAV position is linear in the accelerations, axis by axis: ``p = c + M a`` with ``M``
+lower-triangular (:func:`position_map`). Over all actions within ±5, ``objective="l1"`` minimises
+``Σ_t |p_{t+1} - p_ref|`` (an LP, HiGHS: the MAE bound) and ``"l2"`` ``Σ_t (p_{t+1} - p_ref)²``
+(bounded least squares: the RMSE bound); noise-free, float64.
 """
 from __future__ import annotations
 
@@ -27,11 +24,8 @@ OBJECTIVES = ("l1", "l2")
 
 @dataclasses.dataclass(frozen=True)
 class LimitResult:
-    """One solved limit problem: ``metrics`` in the layout of :func:`uavjax.metrics.tracking_metrics`
-    (only the chosen objective's position figure is optimal; the optimum need not be unique, the last
-    explicit-Euler action is set to 0), the ``(N, 3)`` optimal ``action`` (m/s²), post-step
-    ``position`` and ``velocity``, the targets at ``(t+1)·dt`` and the per-axis ``objective_value``.
-    """
+    """One solved limit problem: ``metrics`` (only the objective's position figure is optimal; the last
+    explicit-Euler action, which moves nothing, is 0) and the ``(N, 3)`` action, states and targets."""
 
     objective: str
     metrics: dict
@@ -61,8 +55,7 @@ def velocity_map(num_steps: int, dt: float) -> np.ndarray:
 
 def simulate_axes(action: np.ndarray, dt: float, initial_position, initial_velocity,
                   integrator: str = "explicit") -> tuple[np.ndarray, np.ndarray]:
-    """Post-step positions and velocities ``(N, 3)`` under ``action`` (N, 3) by plain float64
-    recursion: an independent check of :func:`position_map`."""
+    """Post-step positions and velocities under ``action`` by plain recursion (checks :func:`position_map`)."""
     action = np.clip(np.asarray(action, np.float64), -ACTION_BOUND, ACTION_BOUND)
     p = np.asarray(initial_position, np.float64) * np.ones(3)
     v = np.asarray(initial_velocity, np.float64) * np.ones(3)
@@ -140,9 +133,8 @@ def optimal_control_limit(
     reference_params: Mapping[str, Any] | None = None,
     **overrides: Any,
 ) -> LimitResult:
-    """The best achievable tracking of ``config``'s task (default the paper's spiral, + ``overrides``)
-    over all action sequences within ±5, from ``initial_position``/``initial_velocity`` (default rest
-    at the origin); ``reference_params`` override the family's. Returns a :class:`LimitResult`."""
+    """The best achievable tracking of ``config``'s task (default the paper's spiral) within ±5, from
+    ``initial_position``/``initial_velocity`` (default rest at the origin)."""
     config = EnvConfig() if config is None else config
     if overrides:
         config = config.replace(**overrides)

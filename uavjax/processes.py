@@ -1,11 +1,9 @@
 """One training run shared by several processes, on one machine or several: each owns a share of the seeds.
 
 Every process runs the same command with its own :class:`ProcessShare`, trains its contiguous share
-of the seeds (:func:`share`) in its own program and writes their outputs as a one-process run would
-(checkpoints in ``checkpoints/process_<i>_of_<n>/``); a seed's result does not depend on the process.
-Independent processes learn of each other's results through a shared directory
-(:func:`wait_for_outputs`); members of a ``jax.distributed`` cluster (:func:`join_cluster`) gather them
-with one collective (:func:`gather_outputs`), and need no shared file system.
+(:func:`share`) and writes it as a one-process run would. Independent processes see each other's
+results through a shared directory (:func:`wait_for_outputs`); a ``jax.distributed`` cluster
+(:func:`join_cluster`) gathers them with one collective (:func:`gather_outputs`).
 """
 from __future__ import annotations
 
@@ -74,9 +72,7 @@ def wait_for_outputs(run_dir: str | Path, seeds: Sequence[int], since: float, ti
 
 def join_cluster(coordinator: str, process: ProcessShare, timeout: int = 300) -> None:
     """Make this process member ``process.index`` of a ``jax.distributed`` cluster whose coordinator
-    (process 0) listens at ``coordinator`` (``"host:port"``); call before jax computes anything. CPU
-    collectives go over gloo (TCP), so it works across machines. ``ValueError`` for a bad address,
-    ``RuntimeError`` if jax has started or not every process joined within ``timeout`` s."""
+    (process 0) listens at ``coordinator`` (``"host:port"``), before jax computes anything (gloo)."""
     host, _, port = str(coordinator).rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ValueError(f"coordinator = {coordinator!r} is invalid: allowed host:port with a port in "

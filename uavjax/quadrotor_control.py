@@ -84,8 +84,7 @@ class LeeCarry(NamedTuple):
 
 
 def preview_fit(times: tuple[float, ...]) -> np.ndarray:
-    """``(2, K)``: the rows of the least-squares map from preview offsets ``Δ_k`` (one axis) to the
-    acceleration and jerk of ``Δ(τ) = v τ + a τ²/2 + j τ³/6 (+ s τ⁴/24 when K ≥ 4)``."""
+    """``(2, K)`` least-squares map from one axis's preview offsets to the acceleration and jerk."""
     tau = np.asarray(times, np.float64)
     if len(tau) < 3:
         raise ValueError(f"the observation mode needs at least 3 preview times, got {len(tau)}")
@@ -140,12 +139,8 @@ def lee_law(e_p, e_v, rotation, omega, accel, jerk, gains: LeeGains, config: Qua
 
 def lee_controller(config: QuadrotorConfig | Any, mode: str = "oracle", gains: LeeGains | None = None,
                    *, reference: qref.Harmonic | None = None):
-    """Lee's controller for ``config``'s task (a :class:`QuadrotorConfig` or an env) as
-    ``init(first_obs) -> LeeCarry``, ``apply(carry, obs) -> (u (4,) in [-1, 1], carry)``.
-
-    ``gains`` default to :data:`FIRMWARE_GAINS` (may be traced); ``reference`` (oracle only, may be
-    traced) replaces the config's fixed reference by the episode's.
-    """
+    """Lee's controller for ``config``'s task as ``(init, apply)`` (``u`` (4,) in [-1, 1]); ``gains``
+    default to :data:`FIRMWARE_GAINS`, ``reference`` (oracle, may be traced) replaces the config's."""
     config = getattr(config, "config", config)
     if not isinstance(config, QuadrotorConfig):
         raise TypeError(f"expected a QuadrotorConfig or a quadrotor env, got {type(config).__name__}")

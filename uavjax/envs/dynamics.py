@@ -84,13 +84,9 @@ def step(
     integrator: Integrator = "explicit",
     external_acceleration: jax.Array | None = None,
 ) -> UAVState:
-    """Advance the vehicle by one step of ``dt`` s (docs/task.md §1), then clip roll/pitch and wrap yaw.
-
-    ``explicit`` (the paper's): ``p' = p + v·dt``, ``v' = v + a_lin·dt``, ``Θ' = Θ + ω·dt``,
-    ``ω' = ω + a_ang·dt``, so the action of step t first moves the position at t+2; ``semi_implicit``
-    uses the new velocities. ``action`` ``(..., 6)`` is clipped to ±5 and must be finite;
-    ``external_acceleration`` ``(..., 3)`` (m/s²) is added after the clip.
-    """
+    """Advance by ``dt`` s (docs/task.md §1), then clip roll/pitch and wrap yaw. ``explicit`` (the paper's)
+    moves ``p``, ``Θ`` with the old velocities, so an action first moves the position two steps on;
+    ``semi_implicit`` with the new. ``external_acceleration`` (m/s²) is added after the ±5 clip."""
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     a = clip_action(action)

@@ -26,8 +26,7 @@ def _helix(t, radius, rate, climb, phase, center_x, center_y, height):
 @register_reference("circle", radius=2.0, rate=0.5, phase=0.0, center_x=0.0, center_y=0.0,
                     height=1.0)
 def circle(t, radius, rate, phase, center_x, center_y, height):
-    """Horizontal circle ``(cx + R cos(ωt + φ), cy + R sin(ωt + φ), h)``: speed ``|R ω|``,
-    acceleration ``R ω²``."""
+    """Horizontal circle ``(cx + R cos(ωt + φ), cy + R sin(ωt + φ), h)``."""
     return _helix(t, radius, rate, 0.0, phase, center_x, center_y, height)
 
 
@@ -79,10 +78,8 @@ def _min_jerk(tau):
 
 @register_reference("waypoints", hold=2.0, move=3.0, **_WAYPOINT_DEFAULTS)
 def waypoints(t, hold, move, x0, y0, z0, x1, y1, z1, x2, y2, z2, x3, y3, z3):
-    """Waypoints ``P0 … P3`` in turn: hold each ``hold`` s, then move to the next in ``move`` s (> 0)
-    along ``P_j + (P_{j+1} - P_j)·s(τ)``, ``s(τ) = 10τ³ - 15τ⁴ + 6τ⁵``; then hold ``P3`` for ever.
-    Position, velocity and acceleration are continuous; per axis ``|v| ≤ 1.875·|ΔP|/move`` and
-    ``|a| ≤ 5.774·|ΔP|/move²``."""
+    """Waypoints ``P0 … P3`` in turn: hold each ``hold`` s, then move to the next in ``move`` s along
+    ``P_j + (P_{j+1} - P_j)·s(τ)``, ``s(τ) = 10τ³ - 15τ⁴ + 6τ⁵``; then hold ``P3`` for ever."""
     points = [stack(x0, y0, z0), stack(x1, y1, z1), stack(x2, y2, z2), stack(x3, y3, z3)]
     t3 = t[..., None]
     position = jnp.zeros(t.shape + (3,), jnp.result_type(t, jnp.float32)) + points[0]
@@ -115,9 +112,8 @@ def _hash_uniform(seed, index):
 
 
 def random_smooth_coefficients(seed, amplitude, amplitude_z, min_rate, max_rate):
-    """The ``(3, K)`` amplitudes (m), rates (rad/s) and phases (rad) of :func:`random_smooth`, all
-    from ``hash(seed, index)``: weights ``u_k ∈ [0.2, 1)`` normalised to sum to the axis amplitude,
-    rates uniform in ``[min_rate, max_rate]``, phases in ``[0, 2π)``."""
+    """The ``(3, K)`` amplitudes (m), rates (rad/s) and phases (rad) of :func:`random_smooth`, from
+    ``hash(seed, index)``: amplitudes summing to the axis amplitude, rates within the given range."""
     k = RANDOM_SMOOTH_TERMS
     index = jnp.arange(3 * 3 * k, dtype=jnp.uint32).reshape(3, 3, k)
     u = _hash_uniform(seed, index)
