@@ -1,10 +1,8 @@
 """Hyperparameter grids: several values of the :class:`~uavjax.config.Hyperparams` fields (:data:`GRIDDABLE`)
 trained as one compiled program.
 
-A :class:`Grid`'s points are every combination of its axes (the first varying slowest); its runs,
-``point × seed`` (common random numbers), are one run axis of the base config's vmapped program,
-differing only in ``TrainState.hp``. Other fields fix the program's shape and are refused. A point's
-directory name (:meth:`Grid.run_id`) is ``actor_lr=0.0001,gamma=0.95`` (file-system safe).
+A :class:`Grid`'s points (every combination, the first axis slowest) × seeds form one run axis of the
+base config's program, differing only in ``TrainState.hp``; a point's runs go to ``actor_lr=0.0001,…``.
 """
 from __future__ import annotations
 
@@ -116,8 +114,7 @@ class Grid:
         return [[name, list(values)] for name, values in self.axes]
 
     def configs(self, base: TrainConfig) -> list[TrainConfig]:
-        """Each point's ``base.replace(**point)``; a :class:`ConfigError` for an invalid value, a point
-        that changes the compiled program and two points that train identically."""
+        """Each point's ``base.replace(**point)``, refusing invalid, program-changing or duplicate points."""
         base_dict = _comparable(base)
         out, trained = [], {}
         for point in self.points:

@@ -20,14 +20,12 @@ from uavjax.validation import is_integer
 
 
 class OutputError(OSError):
-    """The output directory cannot be written (it is under a file, not writable, the disk is full);
-    the message names the path and what was (or was not) kept."""
+    """The output directory cannot be written; the message names the path and what was kept."""
 
 
 
 def check_output_dir(path: str | Path) -> Path:
-    """Create ``path`` (with its parents) and prove that a file can be written there, or raise
-    :class:`OutputError` naming it: called before anything is compiled or trained."""
+    """Create ``path`` and prove a file can be written there, else :class:`OutputError` naming it."""
     path = Path(path)
     probe = path / f".uavjax-write-test-{os.getpid()}"
     try:
@@ -96,9 +94,8 @@ def checkpoint_dir(run_dir: str | Path, process: ProcessShare | None = None) -> 
 
 def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequence[int],
                   name: str | None = None, grid=None, process: ProcessShare | None = None) -> None:
-    """Raise :class:`ConfigMismatchError` if ``out_dir/<name>/`` holds another run (what
-    :func:`run_training` refuses without ``overwrite``), for a command line to call before collecting
-    expert data or compiling; ``grid`` and ``process`` as for :func:`run_training`. Creates nothing."""
+    """Raise :class:`ConfigMismatchError` if ``out_dir/<name>/`` holds another run (as
+    :func:`run_training` would), for a command line to call before collecting data. Creates nothing."""
     grid = as_grid(grid)
     grid = None if grid is None else grid.to_json()
     run_dir = Path(out_dir) / (name or config.algorithm)
@@ -115,8 +112,7 @@ def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequenc
 
 def prepare_run_dir(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, seeds, expert_sha, *,
                      resume: bool, overwrite: bool, progress: bool, grid: list | None = None) -> None:
-    """Refuse a run directory that holds another run (config, seeds or expert data) unless
-    ``overwrite``, which clears it; ``resume=False`` clears a directory of this same run."""
+    """Refuse a directory of another run unless ``overwrite`` (which clears it); ``resume=False`` clears it too."""
     mismatch = _find_mismatch(ckpt, run_dir, config, seeds, expert_sha, grid)
     if mismatch is not None:
         if not overwrite:

@@ -17,11 +17,8 @@ DEFAULT_NOISE_SEEDS = 5
 
 @dataclasses.dataclass(frozen=True)
 class Condition:
-    """One evaluation task: the env (from rest), the noise keys and what the paper calls it.
-
-    ``tell_policy_dt``: at another dt than the training one, the policies run with
-    :meth:`~uavjax.policy.Policy.at_dt` (a controller knows its sample time).
-    """
+    """One evaluation task: the env (from rest), the noise keys and what the paper calls it;
+    ``tell_policy_dt``: at another dt the policies run :meth:`~uavjax.policy.Policy.at_dt`."""
 
     name: str
     label: str
@@ -46,8 +43,7 @@ def normal_condition(d: dict) -> dict:
 
 
 def paper_key(env: EnvConfig) -> str | None:
-    """``"no_disturbance"``/``"disturbance"`` if ``env`` is one of the paper's tables (fields that do
-    not change tracking from rest aside), else ``None``."""
+    """``"no_disturbance"``/``"disturbance"`` if ``env`` is one of the paper's tables, else ``None``."""
     default = EnvConfig()
     normal = env.replace(action_noise_std=0.0, reward_scale=default.reward_scale,
                          integrator=default.integrator,
@@ -120,12 +116,8 @@ def paper_conditions(train_env: EnvConfig, noise_std: float = 0.5, noise_seeds: 
 
 def condition(base: EnvConfig, overrides: Mapping[str, Any] | None = None, *, noise_seeds: int | None = None,
               tell_policy_dt: bool = True, name: str | None = None) -> Condition:
-    """The evaluation condition of the training task ``base`` with EnvConfig ``overrides``, from rest.
-
-    Another ``trajectory`` drops ``base``'s reference parameters; another ``dt`` keeps the episode's
-    duration unless ``episode_steps`` is given. Random disturbances average ``noise_seeds`` episodes
-    (default :data:`DEFAULT_NOISE_SEEDS`); ``name`` defaults to :func:`condition_name`.
-    """
+    """The evaluation condition of the training task ``base`` with ``overrides``, from rest: another
+    ``trajectory`` drops ``base``'s reference parameters, another ``dt`` keeps the duration."""
     base = base.evaluation_config()
     given = dict(overrides or {})
     if "trajectory" in given and given["trajectory"] != base.trajectory and "trajectory_params" not in given:

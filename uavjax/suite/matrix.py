@@ -1,10 +1,8 @@
-"""The evaluation matrix: policies × references × disturbances.
+"""The evaluation matrix: policies × references × disturbances (:data:`DISTURBANCES`).
 
-Rows: every saved policy of a run (mean ± sample std over seeds), the observation-only and oracle PD
-controllers and the optimal-control limit (noise-free, from rest: the same figure in every column).
-References: every mixture family at its default, ``validation`` and ``test`` parameters. Columns:
-:data:`DISTURBANCES`, random ones averaged over ``noise_seeds`` episodes. Episodes start at rest at the
-training ``dt``; one compiled program per (network, disturbance) covers every reference and seed.
+Rows: every saved policy of a run, the two PD controllers and the noise-free limit; references: every
+mixture family at its ``default``, ``validation`` and ``test`` parameters; episodes from rest, one
+compiled program per (network, disturbance).
 """
 from __future__ import annotations
 
@@ -67,14 +65,12 @@ def register_disturbance(disturbance: Disturbance) -> Disturbance:
 
 
 def base_env(train_env: EnvConfig) -> EnvConfig:
-    """The matrix's task: the training task's ``dt``, length and integrator, from rest, no
-    disturbance, the reference given per episode through the ``mixture`` family."""
+    """The matrix's task: the training task from rest, undisturbed, the reference given per episode."""
     return train_env.evaluation_config().replace(trajectory="mixture", trajectory_params=())
 
 
 def references(selection: Sequence[str] | None = None) -> list[tuple[str, str, dict]]:
-    """``[(name, family, params)]``: ``family/default``, ``family/validation`` and ``family/test`` for
-    every family (:func:`~uavjax.envs.reference_distribution.evaluation_references`)."""
+    """``[(name, family, params)]``: ``family/default``, ``/validation`` and ``/test`` of every family."""
     from uavjax.envs.reference_distribution import evaluation_references
 
     refs = evaluation_references()
@@ -105,8 +101,7 @@ class _FixedReference:
 
 def _episode_program(env_config: EnvConfig, make_policy: Callable, batched_params: bool,
                      wrap: Callable | None = None):
-    """``run(policy_params [S, ...] or None, ref_params [R], keys [E]) -> metrics [S?, R]`` (mean over
-    the noise episodes), jitted; ``make_policy(policy_params, ref_params) -> (init, apply)``."""
+    """Jitted ``run(policy_params [S, ...] or None, ref_params [R], keys [E]) -> metrics [S?, R]``."""
     import jax
     import jax.numpy as jnp
 
@@ -158,8 +153,7 @@ def evaluate_matrix(policies: dict[str, list[Path]], train_env: EnvConfig, *,
                     disturbance_names: Sequence[str] | None = None, noise_seeds: int = 5,
                     pd_modes: Sequence[str] = ("observation", "oracle"), limit: bool = True,
                     log: Callable[[str], None] = print) -> dict:
-    """Every row × reference × disturbance (see the module docstring). Returns the ``matrix.json``
-    dict: ``cells[row][reference][disturbance][figure] = {"mean", "std", "per_seed"}``."""
+    """Every row × reference × disturbance: the ``matrix.json`` dict, ``cells[row][ref][dist][figure]``."""
     import jax
 
     from uavjax import control, evaluation

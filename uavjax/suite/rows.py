@@ -1,6 +1,5 @@
-"""The rows of an evaluation on one :class:`~uavjax.suite.conditions.Condition`: every saved policy
-(mean ± std over its seeds, one program per algorithm, compiled without XLA's optimisation passes
-since it runs for milliseconds), the two PD controllers and the optimal-control limit.
+"""The rows of an evaluation on one :class:`~uavjax.suite.conditions.Condition`: every saved policy,
+one program per algorithm (compiled unoptimised: it runs for milliseconds), the PDs and the limit.
 """
 from __future__ import annotations
 
@@ -156,8 +155,7 @@ def solve_limit(env: EnvConfig):
 def evaluate_condition(run_dir: str | Path, condition: Condition, selection: Sequence[str] | None = None,
                        *, force: bool = False, log: Callable[[str], None] = print) -> tuple[dict, Path]:
     """Evaluate every policy of ``run_dir`` and the reference rows on ``condition`` into
-    ``run_dir/eval/<condition.name>/`` (``metrics.json``, ``episodes.npz``), reused while the condition
-    and policy files are unchanged unless ``force``. Returns the metrics dict and that directory."""
+    ``run_dir/eval/<condition.name>/``, reused while inputs are unchanged unless ``force``."""
     run_dir = Path(run_dir)
     policies = discover_policies(run_dir, selection)
     out = run_dir / "eval" / condition.name
