@@ -21,14 +21,10 @@ ENV_ID = "uavjax/UAVTracking-v0"
 
 
 class UAVTrackingGymEnv(gymnasium.Env):
-    """The docs/task.md §1–2 tracking task as a ``gymnasium.Env``.
-
-    Observation ``(15,)`` ``[p, v, Θ, ω, p_ref(t·dt)]``; action ``Box(-5, 5, (6,))`` (clipped by the
-    dynamics; non-finite elements → 0, flagged in ``info["nonfinite_action"]``). ``terminated`` is
-    always False, ``truncated`` True at the time limit. ``config`` is an :class:`EnvConfig` or a preset
-    name, ``overrides`` its fields. ``reset(seed=s)`` seeds ``np_random``, from which each episode's JAX
-    key is drawn (``self.episode_key``); ``options`` may hold ``"initial_state"`` (12 numbers or a
-    :class:`UAVState`) and ``"reference_params"`` (``UAVTrackingEnv.reset_to``).
+    """The docs/task.md §1–2 tracking task as a ``gymnasium.Env`` (``config``: an :class:`EnvConfig` or
+    a preset name, ``overrides`` its fields); ``terminated`` is always False, ``truncated`` True at the
+    time limit. ``reset`` options: ``"initial_state"`` (12 numbers or a :class:`UAVState`) and
+    ``"reference_params"``; each episode's JAX key is drawn from ``np_random`` (``episode_key``).
     """
 
     metadata = {"render_modes": []}

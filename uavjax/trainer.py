@@ -1,10 +1,8 @@
 """The training program: warm-up, behaviour cloning and online TD3 as nested ``lax.scan``s.
 
-``make_train(config)`` returns a :class:`Trainer` of pure functions: ``pretrain`` (``bc_steps`` BC
-updates), then chunks of rounds (``num_envs`` episodes side by side) of env steps, each followed by
-``updates_per_step`` updates, and a deterministic evaluation per chunk. The schedule counters come
-from scan indices and ``chunk``, the same for every vmapped seed, so the warm-up and policy-delay
-branches stay real conditionals under ``vmap``.
+``make_train(config)`` returns a :class:`Trainer` of pure functions (BC ``pretrain``, then chunks of
+rounds of ``num_envs`` parallel episodes with updates after each step); the schedule counters are the
+same for every vmapped seed, so the warm-up and policy-delay branches stay real conditionals.
 """
 from __future__ import annotations
 

@@ -1,13 +1,10 @@
 """A distribution of references for training one *general* tracker, and held-out references to test it.
 
-The registered ``mixture`` family takes a family index ``family`` (into :data:`MIXTURE_MEMBERS`) plus
-every member's parameters as ``"<member>.<parameter>"`` and evaluates the selected member with
-``lax.switch``, so one compiled program runs any reference and ``reset`` can draw the family; its
-defaults are the paper's spiral. With ``reference_distribution="train"`` each reset draws the family
-uniformly and every parameter from :data:`TRAINING_DISTRIBUTION`, whose ranges leave out the
-:data:`HELD_OUT_INTERVALS` (the paper's spiral, radius 3, is never drawn). The ``validation`` and
-``test`` sets of :data:`EVALUATION_REFERENCES` lie in those intervals; training settings were tuned on
-``validation`` only, and ``test`` was fixed before any policy was scored on it.
+The ``mixture`` family takes a member index ``family`` plus every member's parameters as
+``"<member>.<parameter>"`` and ``lax.switch``es, so one program runs any reference (default: the
+paper's spiral). :data:`TRAINING_DISTRIBUTION` leaves out the :data:`HELD_OUT_INTERVALS` (the paper's
+spiral is never drawn), where the ``validation`` (tuned on) and ``test`` (fixed before any scoring)
+sets of :data:`EVALUATION_REFERENCES` lie.
 """
 from __future__ import annotations
 
