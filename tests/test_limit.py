@@ -74,8 +74,37 @@ def test_start_state_is_used():
     assert res.position[0, 0] == pytest.approx(12.0)        # p_1 = p_0 + dt·v_0
     assert res.metrics["position"]["mae"]["x"] > 0.1
 
+def _l1_limit_in_positions(n=200, dt=0.1):
+    """Per-axis min (1/N) Σ_t |p_t - r_t| on the spiral, posed in the post-step positions p_1 … p_N
+    (not the actions): from rest at the origin under explicit Euler p_1 = 0 and every second
+    difference p_{t+1} - 2p_t + p_{t-1} = dt²·a_{t-1} lies in ±5 dt² (p_0 = 0); an LP in (p, e)."""
+    from scipy import optimize
+
+    t = np.arange(1, n + 1) * dt
+    r = np.stack([3 * np.cos(0.3 * t), 3 * np.sin(0.3 * t), 0.3 * t], -1)
+    second = np.zeros((n - 1, n))
+    for i in range(1, n):
+        second[i - 1, i], second[i - 1, i - 1] = 1.0, -2.0
+        if i >= 2:
+            second[i - 1, i - 2] = 1.0
+    zeros, eye = np.zeros((n - 1, n)), np.eye(n)
+    a_ub = np.block([[second, zeros], [-second, zeros], [eye, -eye], [-eye, -eye]])
+    bounds = [(0.0, 0.0)] + [(None, None)] * (n - 1) + [(0.0, None)] * n
+    mae = []
+    for axis in range(3):
+        b_ub = np.concatenate([np.full(2 * (n - 1), 5 * dt * dt), r[:, axis], -r[:, axis]])
+        res = optimize.linprog(np.r_[np.zeros(n), np.ones(n)], A_ub=a_ub, b_ub=b_ub, bounds=bounds,
+                               method="highs")
+        assert res.status == 0
+        mae.append(res.fun / n)
+    return dict(zip(("x", "y", "z"), mae), overall=float(np.mean(mae)))
+
+
 def test_spiral_figures_of_spec_section_6():
     l1 = optimal_control_limit(EnvConfig(), "l1").metrics["position"]
+    independent = _l1_limit_in_positions()
+    for axis, value in independent.items():
+        assert l1["mae"][axis] == pytest.approx(value, abs=1e-7), axis
     for axis, value in (("overall", 0.0387), ("x", 0.1138), ("y", 0.0020), ("z", 0.0002)):
         assert l1["mae"][axis] == pytest.approx(value, abs=5e-4), axis
     l2 = optimal_control_limit(EnvConfig(), "l2").metrics["position"]
