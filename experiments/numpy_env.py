@@ -1,6 +1,6 @@
-"""An independent plain-NumPy implementation of the tracking task (SPEC §1–2).
+"""An independent plain-NumPy implementation of the tracking task (docs/task.md §1–2).
 
-Written from the SPEC, not from the JAX code, so that it can check the JAX environment and serve as the
+Written from docs/task.md, not from the JAX code, so that it can check the JAX environment and serve as the
 benchmark's baseline. Everything is vectorised over a leading batch axis (no Python loop over
 environments) and runs in float64 or float32.
 
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-BOUND = 5.0            # action clip, every element (SPEC §1)
+BOUND = 5.0            # action clip, every element (docs/task.md §1)
 HALF_PI = np.pi / 2    # roll/pitch clip
 TWO_PI = 2 * np.pi
 
@@ -83,7 +83,7 @@ class NumpyTrackingEnv:
 
     def step(self, s: NumpyState, action: np.ndarray, noise: np.ndarray | None = None):
         """One step t → t+1 for every environment. ``noise`` (``(B, 6)``), if given, is added to the
-        action before clipping (SPEC §5.3). Returns ``(state, obs, reward, done)``; no auto-reset."""
+        action before clipping (docs/task.md §5). Returns ``(state, obs, reward, done)``; no auto-reset."""
         a = np.asarray(action, self.dtype)
         if noise is not None:
             a = a + noise

@@ -1,4 +1,4 @@
-"""An independent plain-NumPy implementation of the quadrotor tracking task (issue 14).
+"""An independent plain-NumPy implementation of the quadrotor tracking task.
 
 Written from the task's equations (``uavjax/envs/quadrotor_dynamics.py`` docstring, ``docs/quadrotor.md``),
 not from the JAX code, in vector-matrix form: the allocation from the rotor positions and spins

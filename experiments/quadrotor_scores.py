@@ -1,11 +1,11 @@
-"""Lee's controller on every quadrotor reference, nominal and randomised vehicle (issue 14).
+"""Lee's controller on every quadrotor reference, nominal and randomised vehicle.
 
 ``python -m experiments.quadrotor_scores [--episodes 32] [--steps 1000] [--protocols ramped steady]
 [--out FILE.json]``
 
 Rows: the firmware's and the re-tuned gains (``uavjax.quadrotor_control``), each in the oracle mode
 (the reference's analytic acceleration and jerk) and the observation mode (estimated from the preview
-offsets); columns: position RMSE and MAE per axis and overall (the mean of the axes; SPEC §4), and the
+offsets); columns: position RMSE and MAE per axis and overall (the mean of the axes; docs/task.md §4), and the
 crashes. Every episode lasts ``--steps`` steps of 10 ms and starts on the reference
 (``initial_state="reference"``: its position, velocity, and the attitude and rates its acceleration
 and jerk need). Protocols: ``ramped``, the evaluation references as defined

@@ -1,4 +1,4 @@
-"""Reproduce the paper's four experiments (SPEC §5): ``python -m experiments.sweep [--preset quick]``.
+"""Reproduce the paper's four experiments (docs/task.md §5): ``python -m experiments.sweep [--preset quick]``.
 
 The pipeline of the paper's Section 4.3, one stage after the other, each printed as it starts:
 

@@ -1,4 +1,4 @@
-"""Re-tune Lee's controller on the quadrotor task's own cost (issue 14).
+"""Re-tune Lee's controller on the quadrotor task's own cost.
 
 ``python -m experiments.tune_lee [--episodes 64] [--steps 500] [--maxiter 800] [--out FILE]``
 

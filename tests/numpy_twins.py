@@ -1,6 +1,6 @@
 """Plain-numpy twins of the networks and the environment step, for tests that compare with them.
 
-Written from the documented equations (uavjax.networks, flax's OptimizedLSTMCell, SPEC §1-2), in
+Written from the documented equations (uavjax.networks, flax's OptimizedLSTMCell, docs/task.md §1-2), in
 float64, sharing no code with the library.
 """
 from __future__ import annotations
@@ -113,7 +113,7 @@ def as_np(tree):
     return jax.tree.map(lambda a: np.asarray(a, np.float64), tree)
 
 
-# -- the environment (SPEC §1-2) ------------------------------------------------------------------
+# -- the environment (docs/task.md §1-2) ------------------------------------------------------------------
 DT = 0.1
 
 

@@ -1,4 +1,4 @@
-"""Bad input gets a clear error, and nothing unsafe is used (issue 6).
+"""Bad input gets a clear error, and nothing unsafe is used.
 
 Every case here is one bad input and asserts what its error message says:
 

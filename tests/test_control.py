@@ -1,5 +1,5 @@
 """The classical controllers of uavjax.control: hand-computed actions, closed-loop properties, and
-the measured tracking figures on the spiral (SPEC §6)."""
+the measured tracking figures on the spiral (docs/task.md §6)."""
 import math
 
 import jax
@@ -13,7 +13,7 @@ from uavjax.envs import EnvConfig, UAVState, UAVTrackingEnv
 from uavjax.envs import dynamics
 from uavjax.limit import optimal_control_limit
 
-L1_LIMIT_SPIRAL = 0.0387   # SPEC §6 (tests/test_limit.py reproduces it)
+L1_LIMIT_SPIRAL = 0.0387   # docs/task.md §6 (tests/test_limit.py reproduces it)
 
 
 def _mae(metrics, axis="overall"):
@@ -23,7 +23,7 @@ def _mae(metrics, axis="overall"):
 def _np_pd_mae(dt=0.1, episode_steps=200, integrator="explicit", mode="observation", pole=0.0,
                brake=5.0, order=2):
     """Position MAE of the PD of uavjax.control's docstring, written out in float64 numpy and flown in
-    the numpy twin of SPEC §1 on the spiral from rest (gains of the double pole ``pole``, λ = ½)."""
+    the numpy twin of docs/task.md §1 on the spiral from rest (gains of the double pole ``pole``, λ = ½)."""
     from experiments.numpy_env import NumpyTrackingEnv
 
     kd, kp = (1 - pole**2) / dt, (1 - pole) ** 2 / dt**2
@@ -131,7 +131,7 @@ def test_deadbeat_tracks_a_quadratic_target_exactly():
 
 
 def test_spiral_figures():
-    """SPEC §6: oracle ≈ 0.043 and observation-only ≈ 0.047 (acceptance ≤ 0.048). Each figure equals
+    """docs/task.md §6: oracle ≈ 0.043 and observation-only ≈ 0.047 (acceptance ≤ 0.048). Each figure equals
     the numpy twin's (:func:`_np_pd_mae`); no controller beats the limit."""
     cfg = EnvConfig()
     oracle = evaluate_policy(cfg, *pd_controller(cfg, "oracle"))
@@ -223,10 +223,10 @@ def test_arguments_are_validated():
 
 def test_weak_pd_in_numpy_scores_the_issue_figure():
     """The weak PD written out in plain numpy (a_lin = 6 (r - p) + 4 ((r - r_prev)/dt - v), ŵ = 0 at
-    the first step; a_ang = -4 Θ - 4 ω; clipped to ±5), flown in the numpy twin of SPEC on the spiral
+    the first step; a_ang = -4 Θ - 4 ω; clipped to ±5), flown in the numpy twin of docs/task.md on the spiral
     from rest: the library's controller gives the same action at every step, the library's evaluation
     scores the numpy episode's MAE, and that is the 0.0699 an independent implementation measured
-    (issue 12)."""
+    (docs/task.md §6)."""
     from experiments.numpy_env import NumpyTrackingEnv
     from uavjax.control import weak_pd_controller
 

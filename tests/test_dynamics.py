@@ -1,4 +1,4 @@
-"""The UAV model (SPEC §1) against closed forms: constant acceleration under both integrators, every
+"""The UAV model (docs/task.md §1) against closed forms: constant acceleration under both integrators, every
 clip and wrap, the state vector layout, and the transformations (vmap, jit, grad)."""
 from __future__ import annotations
 

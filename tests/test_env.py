@@ -1,4 +1,4 @@
-"""The brax environment (SPEC §1–2) checked against hand calculations and against the independent NumPy
+"""The brax environment (docs/task.md §1–2) checked against hand calculations and against the independent NumPy
 implementation in ``experiments/numpy_env.py``: observation layout, reward, episode end, dt, action
 noise, non-finite and malformed actions, configuration errors, the brax registry, batched auto-reset
 with fresh draws, vmap and jit consistency."""

@@ -2,7 +2,7 @@
 
 The collection is checked against the recorded episodes themselves: the labels against a numpy
 evaluation of the expert on the stored observations, the executed actions recovered from the
-stored velocities (SPEC §1: ``v' = v + clip(a)·dt``). Windows are checked on a dataset whose
+stored velocities (docs/task.md §1: ``v' = v + clip(a)·dt``). Windows are checked on a dataset whose
 observations encode their own episode and step.
 """
 from __future__ import annotations
@@ -67,7 +67,7 @@ def test_collect_labels_clean_expert_actions_in_the_states_of_noisy_execution(en
     assert obs.shape == (EPISODES, STEPS, 15) and labels.shape == (EPISODES, STEPS, 6)
     assert data.metadata["source"] == "test" and data.metadata["execution_noise_std"] == noise
     assert data.metadata["num_episodes"] == EPISODES
-    # Each episode starts from its own random start (SPEC: position in ±1 m, velocity in ±0.5 m/s).
+    # Each episode starts from its own random start (EnvConfig: position in ±1 m, velocity in ±0.5 m/s).
     start = obs[:, 0]
     assert len({tuple(np.round(s[:6], 6)) for s in start}) == EPISODES
     assert np.all(np.abs(start[:, :3]) <= 1.0) and np.all(np.abs(start[:, 3:6]) <= 0.5)

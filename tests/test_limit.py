@@ -1,4 +1,4 @@
-"""The optimal-control limit (uavjax.limit): closed-form cases and the SPEC §6 figures."""
+"""The optimal-control limit (uavjax.limit): closed-form cases and the docs/task.md §6 figures."""
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -109,7 +109,7 @@ def test_spiral_figures_of_spec_section_6():
         assert l1["mae"][axis] == pytest.approx(value, abs=5e-4), axis
     l2 = optimal_control_limit(EnvConfig(), "l2").metrics["position"]
     assert l2["rmse"]["overall"] == pytest.approx(0.1757, abs=5e-4)
-    assert l2["rmse"]["x"] == pytest.approx(0.5102, abs=5e-4)      # SPEC §1, explicit from rest
+    assert l2["rmse"]["x"] == pytest.approx(0.5102, abs=5e-4)      # docs/task.md §1, explicit from rest
     # Each objective's optimum beats the other's solution on its own measure.
     assert l1["mae"]["overall"] <= l2["mae"]["overall"] + 1e-9
     assert l2["rmse"]["overall"] <= l1["rmse"]["overall"] + 1e-9

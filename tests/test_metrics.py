@@ -1,4 +1,4 @@
-"""SPEC §4 metrics against plain NumPy: per-axis and overall MAE/RMSE of position and velocity errors,
+"""docs/task.md §4 metrics against plain NumPy: per-axis and overall MAE/RMSE of position and velocity errors,
 the "speed relative to a stationary target" figure, and a whole evaluated episode against the
 independent NumPy implementation of the environment."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Lee's geometric controller for the quadrotor (issue 14): the law against an independent NumPy
+"""Lee's geometric controller for the quadrotor: the law against an independent NumPy
 computation in matrix form, hover, the preview fit against a polynomial, closed-loop tracking and
 the score helpers, bad input."""
 from __future__ import annotations

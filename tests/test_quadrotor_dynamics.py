@@ -1,4 +1,4 @@
-"""Physics of the rigid-body quadrotor (issue 14 acceptance), each against an independent calculation:
+"""Physics of the rigid-body quadrotor, each against an independent calculation:
 hover, free fall (with and without motor spool-down), a pure yaw command against κ and J, torque-free
 tumbling against angular-momentum conservation with a stated RK4 bound (and the h⁴ order in float64),
 the unit quaternion, the motor lag's 63 % at τ_m, the allocation against the rotor geometry."""

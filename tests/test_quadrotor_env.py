@@ -1,4 +1,4 @@
-"""The quadrotor brax environment (issue 14): agreement with the independent NumPy implementation over
+"""The quadrotor brax environment: agreement with the independent NumPy implementation over
 200 random-action steps, the observation layout, the reward and the ends computed by hand, the start
 on the reference, randomisation and the noise force, the batched auto-reset, config errors, the brax
 registry and ``uavjax.evaluation.rollout``; the references against finite differences."""

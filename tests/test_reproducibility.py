@@ -2,7 +2,7 @@
 
 * The same seeds give bit-identical parameters, logs and metrics twice in one process and in a second
   process (which compiles the program afresh).
-* Different seeds give different parameters (no dummy key overwrites the seed, NOTES).
+* Different seeds give different parameters (no dummy key overwrites the seed).
 * A seed's result does not depend on its position in the vmapped batch nor on its companions, for
   any batch of >= 2 seeds: bit for bit.
 * A single-seed run (a vmapped batch of 1) is *not* bit-identical to the same seed in a batch of 2:

@@ -1,4 +1,4 @@
-"""The paper-reproduction sweep end to end on the smoke preset (issue 4).
+"""The paper-reproduction sweep end to end on the smoke preset.
 
 One smoke sweep runs once for the module (a subprocess, as a user runs it) into a temporary directory;
 the tests then check its outputs, that report.md carries exactly the numbers of metrics.json, that a
@@ -92,7 +92,7 @@ def test_every_output_exists(sweep_dir):
             for q in ("position", "velocity", "speed_relative_to_stationary_target"):
                 for stat in ("mae", "rmse"):
                     assert math.isfinite(rows[alg]["mean"][q][stat]["overall"])
-    # The reference rows reproduce SPEC §6 on the paper's condition.
+    # The reference rows reproduce docs/task.md §6 on the paper's condition.
     clean = metrics["conditions"]["exp2_clean"]["rows"]
     assert clean["limit"]["mean"]["position"]["mae"]["overall"] == pytest.approx(0.0387, abs=2e-4)
     assert clean["limit"]["mean"]["position"]["rmse"]["overall"] == pytest.approx(0.1757, abs=2e-4)

@@ -5,7 +5,7 @@ PD, the weak PD; or a trained policy's directory ``DIR/<algorithm>/seed_<i>``, t
 whose outputs go to ``OUT/policy_<algorithm>_seed_<i>/``), trains TD3-LSTM-BC on 4 seeds several ways (:data:`METHODS`; by default behaviour
 cloning only, the paper recipe's TD3+BC online phase, plain TD3 after BC (the paper's Algorithm 1) on
 the stable learner, and the Q-filtered online phase, this project's default) and evaluates every
-policy deterministically on the spiral (SPEC §4), under the paper's action noise (σ = 0.5, 8 noise
+policy deterministically on the spiral (docs/task.md §4), under the paper's action noise (σ = 0.5, 8 noise
 episodes) and at dt 0.05, beside the expert itself, each seed's own BC start and the limit, with the
 share of the expert-to-limit gap each row closes.
 

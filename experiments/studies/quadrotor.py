@@ -1,4 +1,4 @@
-"""Learned policies on the rigid-body quadrotor against Lee's geometric controller (issue 14).
+"""Learned policies on the rigid-body quadrotor against Lee's geometric controller.
 ``python -m experiments.studies.quadrotor [--out runs/quadrotor]``
 
 1. Training, per vehicle condition (``--vehicles``: ``nominal``, the Crazyflie defaults;
