@@ -1,19 +1,11 @@
 """Checkpoints of a multi-seed training run, written between compiled chunks (orbax).
 
-A checkpoint holds all that continuing bit for bit needs: the batched :class:`~uavjax.trainer.TrainState`,
-the chunks completed (``step``; 0 after BC pre-training), the logs, the seeds and the
-:class:`~uavjax.config.TrainConfig`. Layout: ``directory/<step>/state/`` (a flat ``leaf_00000 …`` dict)
-and ``directory/<step>/meta/`` (JSON: config, seeds, logs, leaf paths, shapes and dtypes, and a SHA-256
-over it all and the leaf bytes). Guarantees:
-
-* atomic: orbax renames ``<step>.orbax-checkpoint-tmp-<n>/`` only when complete; it neither fsyncs nor
-  notices a flipped data byte, so :meth:`Checkpointer.restore` checks the SHA-256;
-* exact structure: the target's key paths, shapes and dtypes must equal the recorded ones;
-* same run only: another config, seeds, expert or grid raise :class:`ConfigMismatchError` (a field the
-  checkpoint lacks counts as the same at its default); training-code changes are not detected;
-* no pickle; a failed write raises :class:`CheckpointWriteError` and keeps the latest complete step;
-* saves are synchronous and host copies leave no numpy view on device buffers (a view would turn the
-  next donation into a copy).
+``directory/<step>/state/`` holds the batched :class:`~uavjax.trainer.TrainState` (flat ``leaf_00000 …``),
+``directory/<step>/meta/`` the JSON config, seeds, logs, leaf table and a SHA-256 over it all and the
+leaf bytes (orbax neither fsyncs nor notices a flipped byte); ``step`` counts completed chunks (0: after
+BC pre-training). A restore must match the target's structure and the run (config, seeds, expert,
+grid; :class:`ConfigMismatchError`); a failed write keeps the latest complete step. Saves are
+synchronous and leave no numpy view on device buffers (that would turn the next donation into a copy).
 """
 from __future__ import annotations
 
@@ -45,9 +37,8 @@ class CheckpointError(ValueError):
 
 
 class CheckpointWriteError(CheckpointError):
-    """Writing a checkpoint failed (disk full, permissions, …); the complete checkpoints written
-    before stay as they were. ``step`` is the one that failed, ``kept`` the latest complete one
-    (``None`` if there is none) and ``__cause__`` the original error."""
+    """Writing a checkpoint failed; earlier complete ones stay. ``step`` failed, ``kept`` is the latest
+    complete one (or ``None``), ``__cause__`` the original error."""
 
     def __init__(self, message: str, *, step: int, kept: int | None):
         super().__init__(message)
@@ -55,8 +46,7 @@ class CheckpointWriteError(CheckpointError):
 
 
 class ConfigMismatchError(CheckpointError):
-    """The checkpoint belongs to another run; ``fields`` names what differs (dotted config names,
-    or ``seeds`` / ``expert``)."""
+    """The checkpoint belongs to another run; ``fields`` names what differs (dotted config names, ``seeds``, …)."""
 
     def __init__(self, message: str, fields: Sequence[str]):
         super().__init__(message)
@@ -99,17 +89,15 @@ def _flatten_dict(d: Any, prefix: str = "") -> dict[str, Any]:
 
 
 def config_differences(saved: dict, current: dict) -> list[str]:
-    """Dotted names of the fields whose values differ between two ``TrainConfig.to_dict()``s (after a
-    JSON round trip, so tuples and lists compare equal); a field present in one only counts too."""
+    """Dotted names of the fields that differ between two config dicts (compared as JSON data)."""
     a = _flatten_dict(json.loads(json.dumps(to_jsonable(saved))))
     b = _flatten_dict(json.loads(json.dumps(to_jsonable(current))))
     return sorted(k for k in set(a) | set(b) if a.get(k, "<missing>") != b.get(k, "<missing>"))
 
 
 def config_mismatches(saved: dict, config: TrainConfig) -> tuple[list[str], list[str]]:
-    """``(mismatching, added)`` dotted field names between a checkpoint's config dict and ``config``;
-    a field the checkpoint lacks that ``config`` holds at its default (it keeps the old behaviour) is
-    *added*, not a mismatch."""
+    """``(mismatching, added)`` dotted names between a checkpoint's config dict and ``config``; a field
+    the checkpoint lacks that ``config`` holds at its default is *added*, not a mismatch."""
     differ = config_differences(saved, config.to_dict())
     if not differ:
         return [], []
@@ -156,10 +144,7 @@ def _quiet_orbax():
 
 
 class Checkpointer:
-    """Saves and restores the checkpoints of one run in ``directory``, keeping the latest ``keep``.
-
-    Use as a context manager (or call :meth:`close`) so that orbax's worker threads end.
-    """
+    """The checkpoints of one run in ``directory``, the latest ``keep`` kept; a context manager."""
 
     def __init__(self, directory: str | os.PathLike, keep: int = 3):
         if not is_integer(keep, 1):
@@ -293,10 +278,8 @@ class Checkpointer:
     def restore(self, target: Any, *, config: TrainConfig, seeds: Sequence[int] | None = None,
                 step: int | None = None, expert_sha256: str | None = None,
                 grid: list | None = None) -> Checkpoint:
-        """Restore ``step`` (default: the latest) into the structure of ``target`` (arrays or
-        ``ShapeDtypeStruct``s; numpy leaves come back). ``config``, ``seeds``, ``expert_sha256`` and ``grid``
-        (``Grid.to_json()`` or ``None``) must match, else :class:`ConfigMismatchError`; damage is a
-        :class:`CheckpointError`."""
+        """Restore ``step`` (default: the latest) into the structure of ``target`` (numpy leaves);
+        ``config``, ``seeds``, ``expert_sha256`` and ``grid`` must match (:class:`ConfigMismatchError`)."""
         ocp = self._ocp
         if step is None:
             step = self.latest_step

@@ -1,26 +1,17 @@
 """DDPG, TD3 and their LSTM / behaviour-cloning variants as pure update functions.
 
-One :class:`Agent` (a static description: networks and switches from the config) acts on an
-:class:`AgentState` (parameters, target parameters, optimiser moments). The sweepable numbers arrive as
-a :class:`~uavjax.config.Hyperparams` pytree at every call, so they may differ per vmapped seed.
+A static :class:`Agent` acts on an :class:`AgentState`; the sweepable numbers arrive as a
+:class:`~uavjax.config.Hyperparams` pytree at every call, so they may differ per vmapped seed.
+Updates (Fujimoto et al. 2018; paper Algorithm 1)::
 
-Update equations (Fujimoto et al. 2018; paper Algorithm 1):
+    a' = clip(π'(s') + clip(N(0, σ̃), -c, c), -5, 5)
+    y  = r + γ · m · min_i Q'_i(s', a'),   m = 1 - terminal (docs/task.md §2) or 1 - d (the paper's)
+    L_Q = Σ_i mean (Q_i(s, a) - y)²,   L_π = -mean Q_1(s, π(s)) every policy_delay-th update
+    θ' ← τ θ + (1 - τ) θ'
 
-* target action  ``a' = clip(π'(s') + clip(N(0, σ̃), -c, c), -5, 5)``
-* TD target      ``y = r + γ · m · min_i Q'_i(s', a')`` with ``m = 1 - terminal`` (bootstrap through
-  time limits, SPEC §2; the paper's task never terminates, so there ``m = 1``) or ``m = 1 - d`` (the
-  paper's form)
-* critic loss    ``Σ_i mean (Q_i(s, a) - y)²``
-* actor loss     ``-mean Q_1(s, π(s))`` (+ a behaviour-cloning term, see :func:`actor_loss`), every
-  ``policy_delay``-th update, followed by the soft updates ``θ' ← τ θ + (1 - τ) θ'``.
-
-DDPG is the same with one critic, ``σ̃ = 0`` and ``policy_delay = 1``.
-
-Two switches of the ``stable`` recipe (:data:`uavjax.config.RECIPES`) change these forms:
-``target_update = "every_update"`` moves the target critics after every critic update (the actor's
-target still moves with the actor), and ``value_scale = c > 0`` makes the critics fit
-``h(Q / c)`` (:func:`squash`), with the TD target ``h((r + γ c h⁻¹(min_i z'_i)) / c)``; the actor
-climbs ``h(Q_1)``, which orders actions as ``Q_1`` does.
+DDPG: one critic, ``σ̃ = 0``, ``policy_delay = 1``. ``target_update="every_update"`` moves the target
+critics after every critic update; ``value_scale = c > 0`` makes the critics fit ``h(Q / c)``
+(:func:`squash`) with target ``h((r + γ c h⁻¹(min_i z'_i)) / c)``.
 """
 from __future__ import annotations
 
@@ -121,7 +112,6 @@ class Agent:
         """The same agent with networks that run at sample time ``dt`` (parameters unchanged)."""
         return dataclasses.replace(self, actor=self.actor.clone(dt=float(dt)))
 
-    # -- initialisation -----------------------------------------------------------------------------
     def init(self, key: jax.Array) -> AgentState:
         actor_key, critic_key = jax.random.split(key)
         window = jnp.zeros((1, self.window, self.observation_size), jnp.float32)
@@ -136,10 +126,8 @@ class Agent:
                           critic_target=copy(critic), actor_opt=_ADAM.init(actor),
                           critic_opt=_ADAM.init(critic))
 
-    # -- forward passes -----------------------------------------------------------------------------
     def act(self, actor_params, obs_window: jax.Array) -> jax.Array:
-        """Deterministic action ``π(window)`` in ``[-bound, bound]^A`` for windows ``(..., k, obs)``
-        (the paper: ``[-5, 5]^6``, obs 15)."""
+        """Deterministic action ``π(window)`` in ``[-bound, bound]^A`` for windows ``(..., k, obs)``."""
         return self.actor.apply(actor_params, obs_window)
 
     def explore(self, actor_params, obs_window, key, noise_std) -> jax.Array:
@@ -163,7 +151,6 @@ class Agent:
         """``[num_critics, B]`` values of all critics."""
         return jax.vmap(self.critic.apply, in_axes=(0, None, None))(critic_params, inputs, action)
 
-    # -- losses -------------------------------------------------------------------------------------
     def target_action(self, actor_target_params, next_obs_window, hp: Hyperparams, key) -> jax.Array:
         """``clip(π'(s') + clip(N(0, σ̃²), -c, c), -5, 5)``: target policy smoothing."""
         next_action = self.act(actor_target_params, next_obs_window)
@@ -200,11 +187,8 @@ class Agent:
     def actor_loss(self, actor_params, critic_params, batch: Transitions,
                    demos: Demonstrations | None, hp: Hyperparams):
         """``-mean Q_1`` (Algorithm 1); ``paper``: ``λ_bc·L_BC - (1-λ_bc)·mean Q_1``; ``td3bc``:
-        ``L_BC - α·mean Q_1 / mean|Q_1|`` (Fujimoto & Gu 2021, the normaliser held fixed);
-        ``qfilter``: the ``td3bc`` form whose BC term keeps only the demonstrations where the critic
-        rates the expert's action above the actor's, ``mean_j 1[Q_1(s_j, a*_j) > Q_1(s_j, π(s_j))]
-        ||π(s_j) - a*_j||²`` (the Q-filter of Nair et al. 2018, the indicator held fixed), so the
-        actor leaves the expert where the critic says it does better and is pulled back elsewhere."""
+        ``L_BC - α·mean Q_1 / mean|Q_1|`` (Fujimoto & Gu 2021, normaliser fixed); ``qfilter``: ``td3bc``
+        with L_BC kept only where ``Q_1(s_j, a*_j) > Q_1(s_j, π(s_j))`` (Nair et al. 2018)."""
         action = self.act(actor_params, batch.obs_window)
         inputs = self._critic_features(actor_params, batch.obs_window)
         q = self.q_values(critic_params, inputs, action)[0]
@@ -220,7 +204,6 @@ class Agent:
         scale = hp.td3bc_alpha / jax.lax.stop_gradient(jnp.mean(jnp.abs(q)) + 1e-6)
         return bc - scale * jnp.mean(q)
 
-    # -- updates ------------------------------------------------------------------------------------
     def update_critic(self, state: AgentState, batch: Transitions, hp: Hyperparams, key):
         target = self.td_target(state, batch, hp, key)
         (loss, q_mean), grads = jax.value_and_grad(self.critic_loss, has_aux=True)(
@@ -242,14 +225,10 @@ class Agent:
 
     def update(self, state: AgentState, batch: Transitions, demos: Demonstrations | None,
                hp: Hyperparams, key, update_index, actor_on=True):
-        """Update number ``update_index`` (0-based): the critics always; then, when
-        ``(update_index + 1) % policy_delay == 0`` and ``actor_on``, the actor and the soft targets.
-
-        ``update_index`` and ``actor_on`` should be the same for every vmapped seed (schedule values),
-        so that the branch stays a real conditional under ``vmap``. Returns the new state and
-        ``(critic_loss, actor_loss or NaN when the actor did not move, mean Q, actor_updated)``, the
-        last an int32 1 or 0 set inside the branch that ran (the trainer counts it).
-        """
+        """Update ``update_index`` (0-based): the critics; then, if ``(update_index + 1) % policy_delay
+        == 0`` and ``actor_on`` (both the same for every vmapped seed, so the branch stays a real
+        conditional), the actor and the targets. Returns the state and ``(critic_loss, actor_loss or
+        NaN, mean Q, actor_updated int32)``."""
         state, stats = self.update_critic(state, batch, hp, key)
         do_actor = ((update_index + 1) % self.policy_delay == 0) & actor_on
         state, actor_loss, actor_updated = jax.lax.cond(
