@@ -1,14 +1,11 @@
 """The Python driver of a multi-seed training run: compile once, run chunk by chunk, checkpoint, resume.
 
 :func:`run_training` runs every seed of one :class:`~uavjax.config.TrainConfig` in one vmapped program
-(compiled ahead of time, cached per config, seed count and expert shapes): behaviour-cloning
-pre-training, then the chunks. Between chunks (``jax.debug.callback`` is unreliable inside the
-program) it updates the progress bar and stops on a non-finite value before that chunk is written
-(:mod:`uavjax.nonfinite`); it checkpoints at chunk ends and ``resume=True`` continues bit for bit. The
-state is donated to each chunk so that the replay buffer is not held twice. At the end each seed gets
-``out_dir/<name>/seed_<i>/`` with ``policy/``, ``train_log.csv`` (:class:`~uavjax.trainer.RoundLog` rows
-and the chunk-end evaluation), ``bc_loss.csv`` (BC agents) and ``metrics.json``: docs/task.md §4
-metrics of the loaded policy on the training task (deterministic, from rest, no action noise).
+(compiled ahead of time and cached), the state donated to each chunk. Between chunks
+(``jax.debug.callback`` is unreliable inside the program) it reports progress, stops on a non-finite
+value before that chunk is written and checkpoints; ``resume=True`` continues bit for bit. Each seed
+ends with ``out_dir/<name>/seed_<i>/``: ``policy/``, ``train_log.csv``, ``bc_loss.csv`` (BC agents) and
+``metrics.json`` (docs/task.md §4 metrics of the loaded policy, deterministic, from rest).
 """
 from __future__ import annotations
 
@@ -45,10 +42,8 @@ from uavjax.validation import is_integer
 
 @dataclasses.dataclass
 class TrainingResult:
-    """What :func:`run_training` did. ``state`` is the batched final (or last) :class:`TrainState`
-    (device arrays); ``logs`` holds ``rounds``/``eval`` (``{field: [seed][round or chunk]}``) and
-    ``bc_loss`` (``[seed][step]``) as nested lists; ``metrics`` one dict per seed (empty unless
-    ``complete``)."""
+    """What :func:`run_training` did: the batched final ``state``, the ``logs`` (``rounds``/``eval`` as
+    ``{field: [seed][round or chunk]}``, ``bc_loss``) and per-seed ``metrics`` (if ``complete``)."""
 
     config: TrainConfig
     seeds: tuple[int, ...]
@@ -128,26 +123,15 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                  process: ProcessShare | tuple[int, int] | None = None) -> TrainingResult:
     """Train ``config`` for every seed; returns a :class:`TrainingResult`.
 
-    Args:
-      seeds: a count (``4`` → seeds 0–3) or the seeds (with ``process``: all of the run's).
-      out_dir, name: results go to ``out_dir/<name>/`` (default name ``config.algorithm``).
-      expert: the BC data (an :class:`ExpertDataset` or a file of :func:`uavjax.experts.save`),
-        required by ``td3_bc``/``td3_lstm_bc``.
-      resume: continue from the latest complete checkpoint; ``False`` deletes this run's checkpoints.
-      overwrite: replace another run found in ``out_dir/<name>/``; without it that is a
-        :class:`ConfigMismatchError`, raised before anything is compiled.
-      checkpoint_every, checkpoint_interval: checkpoint every this many chunks / seconds (``None``: no
-        such rule); one is always written after the last chunk and at ``stop_after_chunks``.
-      stop_after_chunks: return after this many chunks (time-boxed jobs; a later call resumes).
-      grid: a hyperparameter grid (:class:`uavjax.grid.Grid`, ``{field: values}`` or ``FIELD=V1,V2``):
-        every point × seed is one run of the same program, written to ``<name>/<run id>/seed_<i>/``.
-      process: this process's share of a multi-process run (:class:`ProcessShare` or ``(index,
-        count)``), required in a ``jax.distributed`` cluster; checkpoints in ``process_<i>_of_<n>/``.
-
-    Raises:
-      ConfigMismatchError; OutputError (unwritable directory, or the final outputs failed: the
-      finished training is in its last checkpoint); CheckpointWriteError (the previous checkpoint is
-      intact); NonFiniteError (the last good checkpoint is kept).
+    ``seeds`` is a count or the seeds (with ``process``: all of the run's); results go to
+    ``out_dir/<name>/`` (default ``config.algorithm``). ``expert`` (an :class:`ExpertDataset` or its
+    file) is required by the BC agents. ``resume=False`` deletes this run's checkpoints; another run in
+    the directory is a :class:`ConfigMismatchError` unless ``overwrite``. A checkpoint is written every
+    ``checkpoint_every`` chunks or ``checkpoint_interval`` seconds, after the last chunk and at
+    ``stop_after_chunks`` (a later call resumes). ``grid`` trains every point × seed in one program
+    (:func:`uavjax.grid.as_grid`); ``process`` is this process's share of a multi-process run.
+    Raises ``OutputError``, ``CheckpointWriteError`` and ``NonFiniteError`` with the last good
+    checkpoint kept.
     """
     if checkpoint_every is not None and not is_integer(checkpoint_every, 1):
         raise ValueError(f"checkpoint_every = {checkpoint_every!r} is invalid: allowed an integer >= 1 "
