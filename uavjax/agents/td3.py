@@ -79,9 +79,8 @@ def squash(x: jax.Array, scale: float) -> jax.Array:
 
 
 def unsquash(z: jax.Array, scale: float) -> jax.Array:
-    """The inverse of :func:`squash`, ``c · sign(z)(((sqrt(1 + 4ε(|z| + 1 + ε)) - 1) / 2ε)² - 1)``,
-    rearranged without cancellation: ``s = sqrt((1 + 2ε)² + 4ε|z|)``,
-    ``r = 2|z|(1 - 2ε / (1 + 2ε + s)) / (s + 1)`` (the root minus 1), ``x = c · sign(z) r (r + 2)``."""
+    """The inverse of :func:`squash`, without cancellation: ``s = sqrt((1 + 2ε)² + 4ε|z|)``,
+    ``r = 2|z|(1 - 2ε / (1 + 2ε + s)) / (s + 1)``, ``x = c · sign(z) r (r + 2)``."""
     eps = VALUE_TRANSFORM_EPS
     a = jnp.abs(z)
     s = jnp.sqrt((1.0 + 2.0 * eps) ** 2 + 4.0 * eps * a)
@@ -137,8 +136,7 @@ class Agent:
         return jnp.clip(action + noise, -self.action_bound, self.action_bound)
 
     def _critic_features(self, actor_params, obs_window):
-        """The critic's input, differentiable in the actor's parameters where it depends on them: the
-        actor's LSTM state (``actor_features``) or the critic's own encoding of the window."""
+        """The critic's input: the actor's LSTM state (``actor_features``, differentiable) or its own encoding."""
         if self.critic_input == "actor_features":
             return self.actor.apply(actor_params, obs_window, method="encode")
         return window_inputs(obs_window, self.actor.dt, self.actor.input_scale, self.critic_history)
@@ -225,10 +223,8 @@ class Agent:
 
     def update(self, state: AgentState, batch: Transitions, demos: Demonstrations | None,
                hp: Hyperparams, key, update_index, actor_on=True):
-        """Update ``update_index`` (0-based): the critics; then, if ``(update_index + 1) % policy_delay
-        == 0`` and ``actor_on`` (both the same for every vmapped seed, so the branch stays a real
-        conditional), the actor and the targets. Returns the state and ``(critic_loss, actor_loss or
-        NaN, mean Q, actor_updated int32)``."""
+        """Update ``update_index``: the critics, then every ``policy_delay``-th (and if ``actor_on``) the
+        actor and targets; returns the state and ``(critic_loss, actor_loss or NaN, mean Q, actor_updated)``."""
         state, stats = self.update_critic(state, batch, hp, key)
         do_actor = ((update_index + 1) % self.policy_delay == 0) & actor_on
         state, actor_loss, actor_updated = jax.lax.cond(
@@ -256,8 +252,7 @@ def bc_loss(agent: Agent, actor_params, demos: Demonstrations) -> jax.Array:
 
 def q_filter(agent: Agent, actor_params, critic_params, demos: Demonstrations,
              demo_action: jax.Array) -> jax.Array:
-    """``[B]`` float 1 where ``Q_1(s_j, a*_j) > Q_1(s_j, π(s_j))`` (the critic prefers the expert's
-    action; ``demo_action`` is ``π(s_j)``), else 0; no gradient flows through it."""
+    """``[B]`` 1.0 where the critic prefers the expert's action, ``Q_1(s_j, a*_j) > Q_1(s_j, π(s_j))``."""
     inputs = agent.critic_inputs(actor_params, demos.obs_window)
     actions = jnp.stack([demos.action, demo_action])
     q = jax.vmap(lambda a: agent.q_values(critic_params, inputs, a)[0])(actions)
