@@ -211,8 +211,7 @@ def evaluate_policy(
     num_episodes: int = 1,
     **overrides: Any,
 ) -> dict:
-    """docs/task.md §4 metrics (Python floats, plus ``"return"``) of ``(init, apply)`` on a fresh env of
-    ``env_config`` (+ ``overrides``), averaged over episodes keyed ``seed … seed + num_episodes - 1``."""
+    """docs/task.md §4 metrics and ``"return"`` of ``(init, apply)``, mean over episodes from ``seed``."""
     config = _config_of(env_config)
     if overrides:
         config = config.replace(**overrides)

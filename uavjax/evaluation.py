@@ -76,8 +76,7 @@ def episode_keys(seeds: Sequence[int]) -> jax.Array:
 
 def evaluate_episodes(env: Env, policy: Callable[[Any], tuple[PolicyInit, PolicyApply]], params: Any,
                       keys: jax.Array) -> tuple[Episode, dict]:
-    """One episode of ``policy(params)`` per key ``[E, 2]``: records and :func:`episode_metrics`, each
-    with leading axis ``E``; jittable (``params`` may be traced, e.g. for ``Policy.functional``)."""
+    """One episode of ``policy(params)`` per key ``[E, 2]``: records and metrics, leading axis ``E``."""
 
     def one(key):
         init, apply = policy(params)

@@ -58,8 +58,7 @@ def sample_demonstrations(dataset: ExpertDataset, key: jax.Array, batch_size: in
 
 def collect(env, init, apply, key: jax.Array, num_episodes: int,
             execution_noise_std: float = 0.0, metadata: dict | None = None) -> ExpertDataset:
-    """Roll out the expert ``(init, apply)`` for ``num_episodes`` episodes from ``env.reset``, labelled
-    with its clean actions and executed with extra noise ``execution_noise_std``, clipped to the bound."""
+    """Roll out ``(init, apply)`` from ``env.reset``: clean labels, executed with ``execution_noise_std``."""
     bound = task_of(env.config).action_bound
 
     def episode(key):
@@ -123,8 +122,7 @@ def relabel(env, expert: "Expert", student: "Expert", key: jax.Array, num_episod
 
 
 def save(dataset: ExpertDataset, path: str | os.PathLike) -> None:
-    """Write ``path`` (an ``.npz`` of plain arrays, no pickle) with the metadata and a SHA-256 of the
-    arrays, atomically (temporary name, then rename)."""
+    """Write ``path`` atomically: an ``.npz`` of plain arrays (no pickle), metadata and a SHA-256."""
     obs = np.asarray(dataset.observations, np.float32)
     actions = np.asarray(dataset.actions, np.float32)
     meta = {"format_version": FORMAT_VERSION, "sha256": _digest(obs, actions), **dataset.metadata}
@@ -133,8 +131,7 @@ def save(dataset: ExpertDataset, path: str | os.PathLike) -> None:
 
 
 def load(path: str | os.PathLike) -> ExpertDataset:
-    """Read a dataset of :func:`save`; a missing file is a ``FileNotFoundError``, a damaged or foreign
-    one (pickles, wrong shapes, non-finite values, checksum) a ``ValueError`` naming the problem."""
+    """Read a dataset of :func:`save`; a damaged or foreign file is a ``ValueError`` naming the problem."""
     path = os.fspath(path)
     try:
         with np.load(path, allow_pickle=False) as f:

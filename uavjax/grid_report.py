@@ -22,8 +22,7 @@ from uavjax.runner import TrainingResult, run_training
 
 @dataclasses.dataclass
 class GridResult:
-    """What :func:`run_grid` did: the training (over ``points × seeds``), the ranked rows (best
-    first; empty if the training stopped early) and the files written."""
+    """What :func:`run_grid` did: the training, the ranked rows (best first) and the files written."""
 
     training: TrainingResult
     ranking: list[dict]
@@ -92,8 +91,7 @@ def plot_eval_curves(result: TrainingResult, path: Path) -> Path:
 
 def run_grid(config: TrainConfig, grid: Grid | Any, seeds: int | Sequence[int], out_dir: str | Path,
              **kwargs) -> GridResult:
-    """Train every point of ``grid`` (as for :func:`uavjax.grid.as_grid`) × every seed as one program,
-    then write the ranking and the plot; ``kwargs`` go to :func:`uavjax.runner.run_training`."""
+    """Train every point of ``grid`` × every seed as one program, then write the ranking and the plot."""
     grid = as_grid(grid)
     result = run_training(config, seeds, out_dir, grid=grid, **kwargs)
     if not result.complete:

@@ -133,8 +133,7 @@ def optimal_control_limit(
     reference_params: Mapping[str, Any] | None = None,
     **overrides: Any,
 ) -> LimitResult:
-    """The best achievable tracking of ``config``'s task (default the paper's spiral) within ±5, from
-    ``initial_position``/``initial_velocity`` (default rest at the origin)."""
+    """The best achievable tracking of ``config``'s task within ±5 from the given start (default rest)."""
     config = EnvConfig() if config is None else config
     if overrides:
         config = config.replace(**overrides)

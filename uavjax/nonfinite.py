@@ -49,8 +49,7 @@ LOSS_FIELDS = (("critic_loss", "critic loss"), ("actor_loss", "actor loss"), ("q
 
 
 def _flagged_rounds(r: dict) -> np.ndarray:
-    """Per round: flagged (``RoundLog.nonfinite``), a non-finite return, or an infinite loss or mean Q
-    (NaN there means "no update in this round")."""
+    """Per round: flagged, a non-finite return, or an infinite loss or mean Q (NaN there: no update)."""
     flagged = (r["nonfinite"] > 0) | ~np.isfinite(r["return_mean"]) | ~np.isfinite(r["return_std"])
     for f, _ in LOSS_FIELDS:
         flagged |= np.isinf(r[f])

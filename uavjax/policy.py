@@ -98,8 +98,7 @@ def save_policy(path: str | os.PathLike, trainer_config: TrainConfig, actor_para
 
 
 def load_policy(path: str | os.PathLike) -> "Policy":
-    """Load a policy from its directory, its ``policy.json`` or a run's seed directory; a
-    :class:`PolicyError` if anything is missing, damaged, inconsistent or non-finite."""
+    """Load a policy from its directory, ``policy.json`` or seed directory; :class:`PolicyError` if bad."""
     path = Path(path)
     if path.is_file() and path.name == META_FILE:
         path = path.parent

@@ -85,8 +85,7 @@ def join_cluster(coordinator: str, process: ProcessShare, timeout: int = 300) ->
 
 
 def gather_outputs(metrics: Sequence[dict]) -> list[dict]:
-    """Every process's ``metrics`` concatenated in process order, which is seed order (:func:`share`
-    is contiguous), by one all-gather of the JSON bytes; every process must call it."""
+    """Every process's ``metrics`` in process (= seed) order, by one all-gather; every process calls it."""
     import numpy as np
     from jax.experimental import multihost_utils
 

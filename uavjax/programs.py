@@ -71,8 +71,7 @@ class _Programs:
         return self.abstract_state
 
     def compile(self) -> float:
-        """Compile ``init``, ``pretrain`` and ``run_chunk`` (vmapped over seeds, the state donated);
-        returns the seconds spent now (0 when they were compiled before)."""
+        """Compile the vmapped programs (state donated); returns the seconds spent (0 if compiled before)."""
         if self.chunk is not None:
             return 0.0
         trainer = self.trainer

@@ -103,8 +103,7 @@ def _dot(a, b):
 
 def lee_law(e_p, e_v, rotation, omega, accel, jerk, gains: LeeGains, config: QuadrotorConfig,
             position_integral=(0.0, 0.0, 0.0), attitude_integral=(0.0, 0.0, 0.0)):
-    """Lee's law on one observation's quantities (``rotation``: R's 9 entries row-major); returns
-    the normalised motor commands ``u`` (4,) and ``e_R`` (3,)."""
+    """Lee's law on one observation's quantities (R row-major): motor commands ``u`` (4,) and ``e_R``."""
     m, g = config.mass, config.gravity
     jx, jy, jz = config.inertia
     f = [m * (accel[i] + (g if i == 2 else 0.0) - gains.kp[i] * e_p[i] - gains.kv[i] * e_v[i]

@@ -51,8 +51,7 @@ def rollout(env: Env, init: PolicyInit, apply: PolicyApply, key: jax.Array,
 
 
 def episode_scores(episode: QuadEpisode) -> dict:
-    """Per episode: the docs/task.md §4 metrics, ``crashed`` (1.0 if any step terminated),
-    ``crash_step`` (the first, N if none) and ``return`` up to and including it."""
+    """Per episode: docs/task.md §4 metrics, ``crashed``, ``crash_step`` (N if none), ``return`` to it."""
     out = metrics_lib.tracking_metrics(episode.position, episode.velocity,
                                        episode.target_position, episode.target_velocity)
     crashed = jnp.max(episode.crashed, axis=-1)

@@ -48,8 +48,7 @@ class ReplayState:
 
 
 class Transition(NamedTuple):
-    """A time-major chunk for :func:`add_many`: every field has leading axes ``[T, num_envs]``
-    (``terminal`` optional: zeros)."""
+    """A time-major chunk for :func:`add_many`: fields ``[T, num_envs, ...]`` (``terminal`` optional)."""
 
     obs: jax.Array
     action: jax.Array

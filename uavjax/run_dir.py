@@ -94,8 +94,7 @@ def checkpoint_dir(run_dir: str | Path, process: ProcessShare | None = None) -> 
 
 def check_run_dir(out_dir: str | Path, config: TrainConfig, seeds: int | Sequence[int],
                   name: str | None = None, grid=None, process: ProcessShare | None = None) -> None:
-    """Raise :class:`ConfigMismatchError` if ``out_dir/<name>/`` holds another run (as
-    :func:`run_training` would), for a command line to call before collecting data. Creates nothing."""
+    """Raise :class:`ConfigMismatchError` if ``out_dir/<name>/`` holds another run; creates nothing."""
     grid = as_grid(grid)
     grid = None if grid is None else grid.to_json()
     run_dir = Path(out_dir) / (name or config.algorithm)

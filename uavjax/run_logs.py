@@ -50,8 +50,7 @@ def _fmt_int(v: float) -> str:
 
 
 def write_round_csv(path: Path, config: TrainConfig, logs: dict, seed_index: int) -> None:
-    """The per-round log of one seed (:class:`~uavjax.trainer.RoundLog` fields, episodes so far) and,
-    on a chunk's last round, the chunk-end evaluation."""
+    """The per-round log of one seed (RoundLog fields), with the chunk-end evaluation on its last round."""
     rounds = logs["rounds"]
     n = len(rounds["return_mean"][seed_index])
     with atomic_text(path) as f:

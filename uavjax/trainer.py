@@ -33,8 +33,7 @@ class TrainState:
 
 
 class RoundLog(NamedTuple):
-    """Per round (``num_envs`` episodes): training returns and update statistics; the counters
-    (``critic_updates``, ``actor_updates``, ``random_steps``) are set inside the branches that ran."""
+    """Per round (``num_envs`` episodes): returns and update statistics, counted inside the branches."""
 
     return_mean: jax.Array
     return_std: jax.Array

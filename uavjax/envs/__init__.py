@@ -26,8 +26,7 @@ register_environment("quadrotor", QuadrotorEnv)
 
 
 def make_env(name: str = "paper", **overrides):
-    """The environment preset ``name`` (``"paper"``, ``"quadrotor"``, ``"quadrotor_randomized"``) with
-    fields of its config overridden, e.g. ``make_env("paper", dt=0.05, episode_steps=400)``."""
+    """The preset ``name`` (``"paper"``, ``"quadrotor"``, ``"quadrotor_randomized"``), fields overridden."""
     if name in QUADROTOR_PRESETS:
         return make_quadrotor_env(name, **overrides)
     if name not in ENV_PRESETS:

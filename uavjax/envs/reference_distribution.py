@@ -189,8 +189,7 @@ waypoints are held out too; those of circle, helix and random_smooth lie inside 
 
 
 def evaluation_references(which: tuple[str, ...] = EVALUATION_SETS) -> list[tuple[str, str, dict]]:
-    """``[(name, family, params)]`` of :data:`EVALUATION_REFERENCES` (e.g. ``"helix/test"``), families
-    in :data:`MIXTURE_MEMBERS` order, sets in ``which`` order."""
+    """``[(name, family, params)]`` of :data:`EVALUATION_REFERENCES` (e.g. ``"helix/test"``)."""
     unknown = [w for w in which if w not in EVALUATION_SETS]
     if unknown:
         raise ValueError(f"unknown evaluation set(s) {unknown}; known: {list(EVALUATION_SETS)}")

@@ -99,8 +99,7 @@ RANDOM_SMOOTH_TERMS = 3
 
 
 def _hash_uniform(seed, index):
-    """Uniform numbers in [0, 1) from the lowbias32 hash (C. Wellons) of ``(seed, index)``: bitwise,
-    so identical on every backend, and traceable."""
+    """Uniform [0, 1) numbers from the lowbias32 hash of ``(seed, index)``: bitwise, so backend-exact."""
     x = jnp.asarray(seed).astype(jnp.int32).astype(jnp.uint32) * jnp.uint32(0x9E3779B9) \
         + jnp.asarray(index, jnp.uint32)
     x = x ^ (x >> 16)
@@ -126,8 +125,7 @@ def random_smooth_coefficients(seed, amplitude, amplitude_z, min_rate, max_rate)
 
 
 def random_smooth_bounds(amplitude, amplitude_z, max_rate):
-    """Per-axis ``(speed (3,), acceleration (3,))`` bounds of :func:`random_smooth` for any seed,
-    ``A_i·ω_max`` and ``A_i·ω_max²`` (the amplitudes sum to ``A_i``)."""
+    """Per-axis ``(speed, acceleration)`` bounds of :func:`random_smooth`: ``A_i·ω_max``, ``A_i·ω_max²``."""
     a = np.abs(np.array([amplitude, amplitude, amplitude_z], np.float64))
     return a * abs(max_rate), a * max_rate**2
 

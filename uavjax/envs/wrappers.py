@@ -59,8 +59,7 @@ class VectorEnv(Wrapper):
 
 
 def where_leading(mask: jax.Array, new: Any, old: Any) -> Any:
-    """``new`` where ``mask`` (bool ``(B,)`` or ``()``) else ``old``, leaf by leaf along the leaves'
-    leading axes."""
+    """``new`` where ``mask`` (bool ``(B,)`` or ``()``) else ``old``, along the leaves' leading axes."""
     return jax.tree.map(lambda n, o: jnp.where(mask.reshape(mask.shape + (1,) * (o.ndim - mask.ndim)), n, o),
                         new, old)
 

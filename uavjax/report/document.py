@@ -133,8 +133,7 @@ REPORT: Sequence[Text | Table | Figure] = (
 
 
 def render_report(metrics: dict, sections: Sequence[str] = ()) -> str:
-    """``report.md`` of a sweep from its ``metrics.json`` (as loaded from disk): every block of
-    :data:`REPORT`, then the extra Markdown ``sections``."""
+    """``report.md`` of a sweep from its ``metrics.json``: :data:`REPORT`, then the Markdown ``sections``."""
     return "".join(block.render(metrics) + "\n\n" for block in REPORT)[:-1] + "".join(
         "\n" + section for section in sections)
 

@@ -22,8 +22,7 @@ KINDS = ("training", "track3d", "tracks", "position_errors", "velocity_errors")
 
 @dataclasses.dataclass(frozen=True)
 class Figure:
-    """One figure of the sweep report: its file, caption, what it plots and of which experiment
-    (``exp2``/``exp3``/``exp4``; ``None`` for the training curves)."""
+    """One figure of the sweep report: file, caption, what it plots and of which experiment (or ``None``)."""
 
     file: str
     caption: str
@@ -219,8 +218,7 @@ def read_training_curves(run_dir: Path, algorithm: str, seeds: Sequence[int]) ->
 
 
 def plot_training(run_dir: Path, training: dict, path: Path) -> None:
-    """Figure 1 (a) mean, (b) standard deviation, (c) variance over seeds of the per-round mean
-    training return, against the episodes trained."""
+    """Figure 1: mean, std and variance over seeds of the per-round training return, against episodes."""
     plt = _plt()
     fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
     for alg in algorithms.names():
@@ -246,8 +244,7 @@ def plot_training(run_dir: Path, training: dict, path: Path) -> None:
 
 
 def sweep_figures(run_dir: Path, metrics: dict, episodes: dict[str, dict]) -> list[Path]:
-    """Every figure of :data:`SWEEP_FIGURES` into ``run_dir/figures/`` (``episodes``: per condition
-    name, :func:`uavjax.suite.load_episodes`)."""
+    """Every figure of :data:`SWEEP_FIGURES` into ``run_dir/figures/`` (``episodes`` per condition)."""
     out = Path(run_dir) / "figures"
     out.mkdir(parents=True, exist_ok=True)
     for figure in SWEEP_FIGURES:

@@ -41,8 +41,7 @@ def matrix_markdown(result: dict, figures: Sequence[str] = ("position_mae", "pos
 
 
 def matrix_csv(result: dict) -> str:
-    """One line per row × reference × disturbance: mean and std of every figure, the seed count and
-    the per-seed position MAEs."""
+    """One line per row × reference × disturbance: every figure's mean and std, seeds, per-seed MAEs."""
     out = io.StringIO()
     w = csv.writer(out)
     header = ["row", "label", "reference", "family", "disturbance", "n_seeds"]

@@ -104,8 +104,7 @@ def legend_note(cond: dict) -> str:
 
 
 def condition_tables(cond: dict, paper: dict | None) -> str:
-    """Position, true velocity error and speed-relative-to-a-stationary-target tables of one condition
-    (what ``experiments.evaluate`` prints and saves)."""
+    """Position, velocity-error and speed tables of one condition (what ``experiments.evaluate`` prints)."""
     key = cond["condition"]["paper_key"]
     parts = [f"## {cond['condition']['name']}", "", legend_note(cond), "",
              "### Position error (MAE / RMSE, m)" + (" — paper rows: its Table 2/4/5" if key else ""), "",

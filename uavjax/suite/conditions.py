@@ -67,8 +67,7 @@ _SHORT_NAMES = {"action_noise_std": "noise", "reward_scale": "lambda", "episode_
 
 
 def condition_name(env: EnvConfig, base: EnvConfig) -> str:
-    """A directory name for ``env``: trajectory and dt, then every other field that differs from
-    ``base``, except a duration-keeping step count."""
+    """A directory name for ``env``: trajectory, dt and every other field that differs from ``base``."""
     parts = [env.trajectory, f"dt{env.dt:g}"]
     if env.trajectory_params:
         parts.append("-".join(f"{k}{v:g}" for k, v in env.trajectory_params))

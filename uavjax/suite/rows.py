@@ -154,8 +154,7 @@ def solve_limit(env: EnvConfig):
 
 def evaluate_condition(run_dir: str | Path, condition: Condition, selection: Sequence[str] | None = None,
                        *, force: bool = False, log: Callable[[str], None] = print) -> tuple[dict, Path]:
-    """Evaluate every policy of ``run_dir`` and the reference rows on ``condition`` into
-    ``run_dir/eval/<condition.name>/``, reused while inputs are unchanged unless ``force``."""
+    """Evaluate ``run_dir``'s policies and the reference rows on ``condition`` (reused unless changed)."""
     run_dir = Path(run_dir)
     policies = discover_policies(run_dir, selection)
     out = run_dir / "eval" / condition.name

@@ -22,8 +22,7 @@ def seed_number(path: Path) -> int:
 
 
 def discover_policies(run_dir: str | Path, selection: Sequence[str] | None = None) -> dict[str, list[Path]]:
-    """``{algorithm: [policy dir per seed]}`` of the registered algorithms saved under ``run_dir``
-    (``selection`` only, if given), in report column order."""
+    """``{algorithm: [policy dir per seed]}`` of the registered algorithms under ``run_dir``, column order."""
     out = {}
     for alg in algorithms.names():
         if selection is not None and alg not in selection:
