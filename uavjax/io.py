@@ -20,8 +20,7 @@ Writer = Callable[[BinaryIO], None]
 
 
 def host_copy(x) -> np.ndarray:
-    """A numpy copy of ``x`` that leaves no zero-copy numpy view cached on a device buffer (with one,
-    XLA copies a donated buffer instead of taking it over, undoing the memory saving of donation)."""
+    """A numpy copy of ``x`` leaving no cached view on a device buffer (which would block donation)."""
     shards = getattr(x, "addressable_shards", None)  # a jax.Array (this module does not import jax)
     if shards is not None and len(shards) == 1 and x.is_fully_addressable:
         return np.array(x.addressable_data(0), copy=True)

@@ -19,8 +19,7 @@ T = TypeVar("T")
 
 
 def share(items: Sequence[T], index: int, count: int) -> tuple[T, ...]:
-    """Process ``index``'s contiguous share of ``items`` out of ``count``: the first ``len % count``
-    processes take one more. ``share(range(5), 0, 2) == (0, 1, 2)``, ``share(range(5), 1, 2) == (3, 4)``."""
+    """Process ``index``'s contiguous share of ``items``; the first ``len % count`` take one more."""
     items = tuple(items)
     if len(items) < count:
         raise ValueError(f"{len(items)} seed(s) cannot be shared by {count} processes: every process "
@@ -55,8 +54,7 @@ class ProcessShare:
 
 def wait_for_outputs(run_dir: str | Path, seeds: Sequence[int], since: float, timeout: float = 86400.0,
                      poll: float = 2.0) -> list[dict]:
-    """Every seed's ``run_dir/seed_<i>/metrics.json`` (in ``seeds`` order) once each is written at or
-    after ``since`` (a ``time.time()``); ``TimeoutError`` naming the seeds missing after ``timeout`` s."""
+    """Every seed's ``metrics.json`` once written after ``since``; ``TimeoutError`` after ``timeout`` s."""
     paths = [Path(run_dir) / f"seed_{s}" / "metrics.json" for s in seeds]
     deadline = time.monotonic() + timeout
     while True:
@@ -71,8 +69,7 @@ def wait_for_outputs(run_dir: str | Path, seeds: Sequence[int], since: float, ti
 
 
 def join_cluster(coordinator: str, process: ProcessShare, timeout: int = 300) -> None:
-    """Make this process member ``process.index`` of a ``jax.distributed`` cluster whose coordinator
-    (process 0) listens at ``coordinator`` (``"host:port"``), before jax computes anything (gloo)."""
+    """Join a ``jax.distributed`` cluster as ``process.index`` (coordinator ``"host:port"``) before jax runs."""
     host, _, port = str(coordinator).rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ValueError(f"coordinator = {coordinator!r} is invalid: allowed host:port with a port in "

@@ -1,4 +1,4 @@
-"""The quadrotor tracking task as a brax ``Env``: ``make_env("quadrotor")`` (docs/task.md §1–2).
+"""The quadrotor tracking task as a brax ``Env``: ``make_env("quadrotor")`` (docs/quadrotor.md).
 
 Action (4,): normalised motor commands ``u ∈ [-1, 1]`` (clipped), ``f_cmd,i = (u_i + 1)/2 · f_max,i`` of
 the vehicle's own f_max: motor commands, not thrust and body rates, because the motor lag and

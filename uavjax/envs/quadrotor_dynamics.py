@@ -1,4 +1,4 @@
-"""Rigid-body quadrotor: four lagged motor thrusts, attitude dynamics, gravity (docs/task.md §1).
+"""Rigid-body quadrotor: four lagged motor thrusts, attitude dynamics, gravity (docs/quadrotor.md).
 
 State ``x = (p, v, q, ω, f)``: world position (m) and velocity (m/s), unit quaternion ``q = (w, x, y, z)``
 (body → world), body rates ``ω`` (rad/s), motor thrusts ``f`` (N); world z up, body z along thrust::

@@ -1,4 +1,4 @@
-"""Reference trajectories for the quadrotor task, scaled for a 30-gram vehicle (docs/task.md §3).
+"""Reference trajectories for the quadrotor task, scaled for a 30-gram vehicle (docs/quadrotor.md).
 
 Every family is one shape with different coefficients (:class:`Harmonic`), per axis ``i``::
 
