@@ -333,8 +333,7 @@ def find(path: str | os.PathLike, wanted: Mapping[str, Any]) -> ExpertDataset | 
 
 def load_or_build(path: str | os.PathLike, wanted: Mapping[str, Any], make: Callable[[], ExpertDataset],
                   *, reuse: bool = True) -> tuple[ExpertDataset, bool]:
-    """``(dataset, reused)``: the dataset at ``path`` if ``reuse`` and :func:`find` accepts it, else
-    ``make()`` (+ ``wanted`` metadata) saved there and loaded back, so a run uses the bytes on disk."""
+    """``(dataset, reused)``: the matching dataset at ``path``, else ``make()`` saved there and reloaded."""
     if reuse:
         dataset = find(path, wanted)
         if dataset is not None:

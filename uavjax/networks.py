@@ -34,8 +34,7 @@ _SCALE = np.array([1.0] * 3 + [1.0] * 3 + [1.0] * 3 + [5.0] * 3 + [3.0] * 3 + [1
 
 
 def input_features(window: jax.Array, dt: float, input_scale: tuple[float, ...] | None) -> jax.Array:
-    """The actor's per-frame features: :func:`frame_features` (``input_scale`` None), else the leading
-    ``len(input_scale)`` numbers of each frame divided by ``input_scale`` (:attr:`Task.input_scale`)."""
+    """Per-frame actor features: :func:`frame_features`, or the frame divided by ``input_scale``."""
     if input_scale is None:
         return frame_features(window, dt)
     n = len(input_scale)

@@ -14,8 +14,7 @@ EVAL_FIELDS = EvalLog._fields
 
 
 class NonFiniteError(RuntimeError):
-    """Training produced a NaN or an infinity: ``seed``, ``round`` (``None`` after pre-training),
-    ``quantities`` and ``last_good_step`` (the checkpoint kept)."""
+    """Training produced a NaN or an infinity (``seed``, ``round``, ``quantities``, ``last_good_step``)."""
 
     def __init__(self, message: str, *, seed: int, round: int | None, quantities: Sequence[str],
                  last_good_step: int | None):

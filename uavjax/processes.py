@@ -69,7 +69,7 @@ def wait_for_outputs(run_dir: str | Path, seeds: Sequence[int], since: float, ti
 
 
 def join_cluster(coordinator: str, process: ProcessShare, timeout: int = 300) -> None:
-    """Join a ``jax.distributed`` cluster as ``process.index`` (coordinator ``"host:port"``) before jax runs."""
+    """Join a ``jax.distributed`` cluster (coordinator ``host:port``) as ``process.index``, before jax runs."""
     host, _, port = str(coordinator).rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ValueError(f"coordinator = {coordinator!r} is invalid: allowed host:port with a port in "

@@ -1,5 +1,4 @@
-"""The compiled programs of a run (``init``, ``pretrain``, ``run_chunk`` of :func:`uavjax.trainer.make_train`),
-vmapped over seeds, split over the local devices, compiled once per (config, seeds, expert shapes)."""
+"""The compiled programs of a run, vmapped over seeds, sharded over local devices, cached per config."""
 from __future__ import annotations
 
 import concurrent.futures
@@ -19,8 +18,7 @@ from uavjax.trainer import make_train
 
 
 def seed_sharding(num_seeds: int) -> jax.sharding.NamedSharding | None:
-    """The seed axis split over the local devices (the largest divisor of ``num_seeds`` not above their
-    count: the seeds are independent, so XLA partitions with no communication), or ``None``."""
+    """The seed axis split over the local devices (an equal share each), or ``None`` for one device."""
     devices = jax.local_devices()
     d = max(n for n in range(1, min(len(devices), num_seeds) + 1) if num_seeds % n == 0)
     if d == 1:

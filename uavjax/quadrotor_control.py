@@ -138,8 +138,7 @@ def lee_law(e_p, e_v, rotation, omega, accel, jerk, gains: LeeGains, config: Qua
 
 def lee_controller(config: QuadrotorConfig | Any, mode: str = "oracle", gains: LeeGains | None = None,
                    *, reference: qref.Harmonic | None = None):
-    """Lee's controller for ``config``'s task as ``(init, apply)`` (``u`` (4,) in [-1, 1]); ``gains``
-    default to :data:`FIRMWARE_GAINS`, ``reference`` (oracle, may be traced) replaces the config's."""
+    """Lee's controller for ``config``'s task as ``(init, apply)``; ``gains`` default to the firmware's."""
     config = getattr(config, "config", config)
     if not isinstance(config, QuadrotorConfig):
         raise TypeError(f"expected a QuadrotorConfig or a quadrotor env, got {type(config).__name__}")

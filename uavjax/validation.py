@@ -38,8 +38,7 @@ PARAMETER_PAIRS = "a mapping of parameter names to finite numbers, or (name, num
 
 
 def parameter_pairs(params: Any) -> tuple[tuple[str, float], ...] | None:
-    """Named parameters as the one form configs store, ``((name, float), ...)`` (a mapping sorted by
-    name, pairs in order) so equal settings compare equal; ``None`` if invalid or not finite."""
+    """Named parameters in the one stored form, ``((name, float), ...)`` (a mapping sorted), or ``None``."""
     try:
         if isinstance(params, Mapping):
             params = tuple(sorted(params.items()))

@@ -70,8 +70,7 @@ def wrap_angle(angle: jax.Array) -> jax.Array:
 
 
 def constrain_attitude(attitude: jax.Array) -> jax.Array:
-    """Clip roll and pitch to ``[-π/2, π/2]`` and wrap yaw, by a select on the axis index (a
-    concatenation along the size-3 axis compiles on CPU to a branch per element)."""
+    """Clip roll and pitch to ``[-π/2, π/2]`` and wrap yaw (a select: a concatenation would branch)."""
     is_tilt = jnp.arange(3) < 2
     tilt = jnp.clip(attitude, -ATTITUDE_TILT_BOUND, ATTITUDE_TILT_BOUND)
     return jnp.where(is_tilt, tilt, wrap_angle(attitude))

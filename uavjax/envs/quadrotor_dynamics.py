@@ -93,8 +93,7 @@ COMPONENTS: tuple[str, ...] = sum(VECTOR_FIELDS.values(), ())
 @functools.partial(jax.tree_util.register_dataclass, data_fields=list(COMPONENTS), meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class QuadState:
-    """Physical state of one vehicle, one leaf per scalar component (a batch is 17 contiguous arrays,
-    read with vector loads); the vectors ``position`` … ``thrust`` are assembled on access."""
+    """Physical state of one vehicle, one leaf per scalar component (vectors assembled on access)."""
 
     px: jax.Array
     py: jax.Array
@@ -207,8 +206,7 @@ def rotation_matrix(quaternion: jax.Array) -> jax.Array:
 
 
 def quaternion_from_rotation(r: jax.Array) -> jax.Array:
-    """Unit quaternion ``(..., 4)`` (w ≥ 0) of rotation matrices ``(..., 3, 3)``, by Shepperd's
-    method (the largest pivot, so the square root never sees a number near 0)."""
+    """Unit quaternion (w ≥ 0) of rotation matrices by Shepperd's method (largest pivot: a stable sqrt)."""
     r = jnp.asarray(r, jnp.float32)
     r00, r11, r22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
     trace = r00 + r11 + r22
@@ -267,8 +265,7 @@ def from_components(y) -> QuadState:
 
 def step_components(y, thrust_command, params: QuadParams, dt, substeps: int = 1,
                     external_force=(0.0, 0.0, 0.0), materialize=None):
-    """:func:`step` on the 17-tuple of scalar components. ``materialize`` (optional) is applied to
-    each per-vehicle constant (1/m, J, 1/J, 1/τ, f_max) so batched parameters are divided once."""
+    """The step on the 17 scalar components; ``materialize`` buffers each per-vehicle constant once."""
     keep = (lambda x: x) if materialize is None else materialize
     f_max = [keep(params.max_thrust[..., i]) for i in range(NUM_MOTORS)]
     f_cmd = tuple(jnp.clip(thrust_command[i], 0.0, f_max[i]) for i in range(NUM_MOTORS))

@@ -24,8 +24,7 @@ TWO_PI = 2.0 * math.pi
 
 
 class Harmonic(NamedTuple):
-    """Coefficients of ``p(t) = c + r(t) A sin(w t + φ) + d ρ(t)`` per axis, each ``(..., 3)``
-    float32, and the ramp time ``ramp`` (s; 0: no ramp), ``(...,)``."""
+    """Coefficients of ``p(t) = c + r(t) A sin(w t + φ) + d ρ(t)``, ``(..., 3)`` each, and ``ramp`` (s)."""
 
     center: jax.Array
     amplitude: jax.Array

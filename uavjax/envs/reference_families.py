@@ -111,8 +111,7 @@ def _hash_uniform(seed, index):
 
 
 def random_smooth_coefficients(seed, amplitude, amplitude_z, min_rate, max_rate):
-    """The ``(3, K)`` amplitudes (m), rates (rad/s) and phases (rad) of :func:`random_smooth`, from
-    ``hash(seed, index)``: amplitudes summing to the axis amplitude, rates within the given range."""
+    """The ``(3, K)`` amplitudes, rates and phases of :func:`random_smooth`, from ``hash(seed, index)``."""
     k = RANDOM_SMOOTH_TERMS
     index = jnp.arange(3 * 3 * k, dtype=jnp.uint32).reshape(3, 3, k)
     u = _hash_uniform(seed, index)

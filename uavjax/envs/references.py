@@ -90,8 +90,7 @@ def sincos(angle: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 def stack(x: jax.Array, y: jax.Array, z: jax.Array) -> jax.Array:
-    """Stack three arrays (broadcast) along a new last axis, by a select on the axis index: ``jnp.stack``
-    along the minor axis becomes transposes of the batch on CPU, costlier than the reference itself."""
+    """Stack three arrays along a new last axis by selects (``jnp.stack`` transposes the batch on CPU)."""
     x, y, z = (jnp.asarray(a)[..., None] for a in (x, y, z))
     axis = jnp.arange(3)
     return jnp.where(axis == 0, x, jnp.where(axis == 1, y, z))

@@ -65,8 +65,7 @@ def where_leading(mask: jax.Array, new: Any, old: Any) -> Any:
 
 
 class ActionWrapper(Wrapper):
-    """``env`` whose ``step`` executes ``self.action(state, action)`` (pure; ``state`` is the pre-step
-    state); everything else passes through, so :mod:`uavjax.suite` runs it unchanged."""
+    """``env`` whose ``step`` executes ``self.action(state, action)`` (pure); the rest passes through."""
 
     def action(self, state: State, action: jax.Array) -> jax.Array:
         raise NotImplementedError

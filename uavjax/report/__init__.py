@@ -1,5 +1,4 @@
-"""Tables and figures from the metrics dicts of :mod:`uavjax.suite`: the sweep's ``report.md``
-(:data:`REPORT`), its figures (:data:`SWEEP_FIGURES`), one condition's tables and the matrix."""
+"""Tables and figures from :mod:`uavjax.suite`'s metrics: ``report.md``, figures, tables, the matrix."""
 from uavjax.report.document import REPORT, render_report
 from uavjax.report.figures import FIGURES, SWEEP_FIGURES, condition_figures, sweep_figures
 from uavjax.report.matrix import matrix_csv, matrix_markdown

@@ -17,8 +17,7 @@ DEFAULT_NOISE_SEEDS = 5
 
 @dataclasses.dataclass(frozen=True)
 class Condition:
-    """One evaluation task: the env (from rest), the noise keys and what the paper calls it;
-    ``tell_policy_dt``: at another dt the policies run :meth:`~uavjax.policy.Policy.at_dt`."""
+    """One evaluation task: env (from rest) and noise keys; ``tell_policy_dt``: policies run ``at_dt``."""
 
     name: str
     label: str

@@ -21,8 +21,7 @@ from uavjax.suite.runs import seed_number
 
 @dataclasses.dataclass(frozen=True)
 class Disturbance:
-    """One column: EnvConfig ``overrides`` on the base task and optionally ``wrap(env)`` (an
-    :class:`~uavjax.envs.ActionWrapper`; ``randomised``: it draws from the episode's key)."""
+    """One column: EnvConfig ``overrides`` and optionally ``wrap(env)`` (``randomised``: keyed draws)."""
 
     name: str
     label: str

@@ -72,8 +72,7 @@ def _episode_arrays(ep) -> dict[str, np.ndarray]:
 
 
 def evaluate_policies(policies: Sequence, condition: Condition):
-    """Policies of one network (e.g. an algorithm's seeds) on ``condition`` in one compiled program:
-    ``(per_seed metrics averaged over noise episodes, first noise episode's arrays [S, N, 3])``."""
+    """Policies of one network on ``condition`` in one program: per-seed metrics, first episodes' arrays."""
     import jax
     import jax.numpy as jnp
 

@@ -1,5 +1,4 @@
-"""What a run directory holds: each algorithm's saved policies (``DIR/<algorithm>/seed_<i>/policy/``,
-as :func:`uavjax.runner.run_training` writes them) and the task they trained on."""
+"""What a run directory holds: each algorithm's saved policies and the task they trained on."""
 from __future__ import annotations
 
 import json
