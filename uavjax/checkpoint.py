@@ -37,8 +37,7 @@ class CheckpointError(ValueError):
 
 
 class CheckpointWriteError(CheckpointError):
-    """Writing a checkpoint failed; earlier complete ones stay. ``step`` failed, ``kept`` is the latest
-    complete one (or ``None``), ``__cause__`` the original error."""
+    """Writing a checkpoint failed (``step``); earlier ones stay, ``kept`` the latest complete or ``None``."""
 
     def __init__(self, message: str, *, step: int, kept: int | None):
         super().__init__(message)
@@ -203,8 +202,7 @@ class Checkpointer:
 
     def save(self, step: int, state: Any, *, config: TrainConfig, seeds: Sequence[int], logs: Any = None,
              extra: dict | None = None, expert_sha256: str | None = None) -> Path:
-        """Write ``state`` (a pytree of arrays) as step ``step``, replacing it if present; returns its
-        directory. ``logs`` and ``extra`` must be JSON-able; steps beyond the latest ``keep`` go."""
+        """Write ``state`` (a pytree of arrays, JSON-able ``logs``/``extra``) as step ``step``; its directory."""
         paths, leaves, _ = _leaf_table(state)
         host = [host_copy(leaf) for leaf in leaves]
         meta = to_jsonable({
@@ -320,8 +318,7 @@ class Checkpointer:
 
     def check_same_run(self, step: int, *, config: TrainConfig, seeds: Sequence[int] | None = None,
                        expert_sha256: str | None = None, grid: list | None = None) -> None:
-        """Raise :class:`ConfigMismatchError` (naming the differing fields) if ``step`` belongs to
-        another run, :class:`CheckpointError` if its metadata cannot be read; reads no arrays."""
+        """Raise :class:`ConfigMismatchError` if ``step`` belongs to another run; reads no arrays."""
         _check_same_run(self.read_meta(step), self.step_path(step), config, seeds, expert_sha256,
                         warn=False, grid=grid)
 
@@ -333,8 +330,7 @@ class Checkpointer:
 
 
 def _remove_unfinished(directory: Path, step: int | None = None) -> None:
-    """Delete orbax's temporary directories of unfinished saves (``<step>.orbax-checkpoint-tmp…``),
-    never complete checkpoints; one writer per directory is assumed."""
+    """Delete orbax's temporary directories of unfinished saves (one writer per directory)."""
     pattern = f"{int(step)}.orbax-checkpoint-tmp*" if step is not None else "*.orbax-checkpoint-tmp*"
     for leftover in directory.glob(pattern):
         if leftover.name.split(".", 1)[0].isdigit():
