@@ -35,7 +35,6 @@ NUM_MOTORS = 4
 STATE_SIZE = 17
 """``p (3), v (3), q (4), ω (3), f (4)``."""
 
-# Rows T, Mx, My, Mz of the allocation ``[T, M] = A(a, κ) f``; see the module docstring.
 _X_SIGNS = np.array([[1, 1, 1, 1], [-1, -1, 1, 1], [-1, 1, 1, -1], [-1, 1, -1, 1]], np.float64)
 
 

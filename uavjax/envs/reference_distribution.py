@@ -158,7 +158,6 @@ HELD_OUT_INTERVALS: dict[str, dict[str, tuple[float, float]]] = {
 EVALUATION_SETS: tuple[str, ...] = ("default", "validation", "test")
 """The evaluation sets of every family in :data:`EVALUATION_REFERENCES`."""
 
-# Per family: (set, parameters) of its default, validation and test references.
 EVALUATION_REFERENCES: dict[str, dict[str, dict[str, float]]] = {
     "spiral": {"default": {},
                "validation": {"radius": 3.0, "rate": 0.4, "climb": 0.2},
