@@ -112,6 +112,8 @@ def box_message(box: str) -> str:
     lead = [w.strip(":,.").lower() for w in message.split()[:3]]
     if title and title.lower().split()[-1] not in lead:  # "Required options: Missing from …"
         message = f"{title}: {message}" if message else title
+    if "- <class 'NoneType'>" in message and "no type matching" in message:  # an Optional flag
+        message = message[:message.index("no type matching")] + message.rsplit(">: ", 1)[-1]
     return message or one_line(box)
 
 

@@ -11,12 +11,13 @@ from uavjax.envs.uav_env import EnvConfig
 
 EnvOptions = config_flags(EnvConfig, "EnvOptions")
 """Every EnvConfig field with its default (``experiments.train``)."""
-TrainOptions = config_flags(TrainConfig, "TrainOptions", nested={"env": EnvOptions})
-"""Every TrainConfig field with its default, the task as ``--env.FIELD`` (``experiments.train``)."""
+TrainOptions = config_flags(TrainConfig, "TrainOptions", optional=True, exclude=("algorithm",),
+                            nested={"env": EnvOptions}, suffix=" (not given: the algorithm's preset)")
+"""Every TrainConfig field but the algorithm, optional, the task as ``--env.FIELD`` (``experiments.train``)."""
 EnvFlags = config_flags(EnvConfig, "EnvFlags", optional=True, suffix=" (not given: unchanged)")
 """Every EnvConfig field, optional (the evaluation condition, the sweep's training task)."""
 TrainFlags = config_flags(TrainConfig, "TrainFlags", optional=True, exclude=("algorithm", "episodes", "env"),
-                          suffix=" (for every algorithm; not given: the preset's, else TrainConfig's default)")
+                          suffix=" (for every algorithm; not given: the sweep preset's, else the algorithm's preset)")
 """Every TrainConfig field but the algorithm, its length and its task, optional (the sweep)."""
 
 QuadrotorFlags = config_flags(

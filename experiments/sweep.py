@@ -16,7 +16,7 @@ The pipeline of the paper's Section 4.3, one stage after the other, each printed
    (:func:`uavjax.suite.evaluate_condition`: ``DIR/eval/<condition>/``);
 5. write ``DIR/metrics.json`` and the figures ``DIR/figures/fig01…fig11*.png``;
 6. ``--studies general_tracker ablation`` (default: none for ``quick`` and ``smoke``, both for
-   ``paper``; ``--studies`` alone: none): run each named study of :mod:`experiments.studies` after
+   ``protocol``; ``--studies`` alone: none): run each named study of :mod:`experiments.studies` after
    the paper's experiments into ``DIR/<study>/`` — ``general_tracker`` (one TD3-LSTM-BC on a
    distribution of references, scored on held-out ones) and ``ablation`` (BC only and the online
    phases, TD3+BC / plain TD3 / the Q-filter, against the expert). The ``smoke`` preset runs them at tiny sizes
@@ -25,7 +25,7 @@ The pipeline of the paper's Section 4.3, one stage after the other, each printed
    all from ``metrics.json`` and the studies' JSON (``DIR/<study>/<study>.json``).
 
 Presets (``--preset``): ``quick`` (the default; every algorithm on 4 seeds in under 10 minutes on a
-2-core CPU, compilation included; PD expert), ``paper`` (the paper's protocol: 1000 episodes × 4 seeds
+2-core CPU, compilation included; PD expert), ``protocol`` (the paper's protocol: 1000 episodes × 4 seeds
 per algorithm, dt 0.1, 200 steps; trained-policy expert; hours) and ``smoke`` (a tiny end-to-end run for
 the tests). Every flag overrides the preset: ``--algorithms td3 td3_lstm_bc --seeds 2 --episodes 300
 --out runs/x --expert pd|trained|PATH``, any TrainConfig field as ``--train.FIELD`` and any field of
@@ -70,9 +70,9 @@ StudyName = Literal[STUDIES]  # type: ignore[valid-type]
 class Options:
     """Reproduce the paper's Tables 2–7 and Figures 1–11 (train, build the expert, evaluate, report)."""
 
-    preset: Literal["quick", "paper", "smoke"] = "quick"
-    """quick: 5 algorithms x 4 seeds in < 10 min on 2 cores, PD expert; paper: 1000 episodes x 4
-    seeds, trained-policy expert (hours); smoke: tiny, for tests"""
+    preset: Literal["quick", "protocol", "smoke"] = "quick"
+    """quick: 5 algorithms x 4 seeds in < 10 min on 2 cores, PD expert; protocol: the paper's
+    protocol, 1000 episodes x 4 seeds, trained-policy expert (hours); smoke: tiny, for tests"""
     out: Optional[Path] = None
     """run directory (default runs/<preset>)"""
     algorithms: Optional[tuple[str, ...]] = None
@@ -85,7 +85,7 @@ class Options:
     expert: Optional[str] = None
     """BC expert: 'pd' (observation-only PD controller), 'pd_linear', 'pd_weak' (weaker PDs that
     leave room), 'trained' (the trained TD3 and TD3-LSTM policies; trains them if needed) or the
-    path of a saved dataset (default: the preset's: quick/smoke pd, paper trained)"""
+    path of a saved dataset (default: the preset's: quick/smoke pd, protocol trained)"""
     expert_policies: Literal["best_one", "best", "all"] = "best_one"
     """--expert trained: the one best policy of TD3 and TD3-LSTM (by training-task position MAE), the
     best seed of each (their actions mixed in one dataset) or all their seeds"""
@@ -102,7 +102,7 @@ class Options:
     studies: Optional[tuple[StudyName, ...]] = None
     """extra studies run after the paper's experiments, each into DIR/<study>/ and as its own section
     of report.md (experiments.studies); '--studies' alone runs none (default: the preset's:
-    quick/smoke none, paper both; smoke runs them at tiny sizes, the others at the studies' own)"""
+    quick/smoke none, protocol both; smoke runs them at tiny sizes, the others at the studies' own)"""
     generalisation_dt: float = 0.05
     """Experiment 4: step length, s"""
     resume: bool = True
@@ -118,6 +118,9 @@ class Options:
     trains all combinations x the seeds in one program (DIR/<algorithm>/<run id>/, with
     grid_ranking.md); the best point by mean training-task position MAE is copied to
     DIR/<algorithm>/seed_<i>/ and is what the experiments and the report use"""
+    overlay: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """an overlay of every algorithm's preset (uavjax/presets/paper/overlays/<name>.toml, e.g.
+    'published'), applied before the sweep preset's and the --train fields (repeatable)"""
     train: TrainFlags = dataclasses.field(default_factory=TrainFlags)
     """TrainConfig fields for every algorithm"""
     env: EnvFlags = dataclasses.field(default_factory=EnvFlags)

@@ -13,7 +13,8 @@ from typing import Any
 from experiments import studies as studies_registry
 from experiments.cli import given
 from uavjax import algorithms
-from uavjax.config import DEFAULT_EPISODES, TrainConfig
+from uavjax import presets
+from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.errors import UsageError
 from uavjax.experts import CONTROLLER_EXPERTS
@@ -69,14 +70,14 @@ PRESETS: dict[str, Preset] = {
         # 3200, 0.0414-0.0418 at 4800, 0.0410-0.0414 at 5600; 4800 keeps the sweep under 10 minutes.
         # TD3-BC needs its default 4800 (0.0409-0.0414 at 2400, 0.0403-0.0409 at 4000, 0.0399-0.0405
         # at 4800).
-        episodes={**{name: DEFAULT_EPISODES[name] for name in ("ddpg", "td3", "td3_lstm")},
+        episodes={**{name: presets.preset_fields(name)["episodes"] for name in ("ddpg", "td3", "td3_lstm")},
                   "td3_bc": 4800, "td3_lstm_bc": 4800},
         expert="pd",
     ),
     # The paper: 1000 episodes x 4 seeds per algorithm, dt 0.1, 200 steps; 8 envs side by side
     # (125 rounds), one gradient update per environment transition (200 per episode), a replay
     # buffer of 64 000 transitions; the expert from the trained TD3 / TD3-LSTM policies.
-    "paper": Preset(
+    "protocol": Preset(
         description="the paper's protocol: 1000 episodes x 4 seeds per algorithm, dt 0.1, 200 steps, "
                     "expert data from the trained TD3 and TD3-LSTM policies",
         episodes={a: 1000 for a in PIPELINE_ORDER},
@@ -105,7 +106,7 @@ PRESETS: dict[str, Preset] = {
             "learner": {"seeds": 2, "episodes": 64, "episode_steps": 10, "warmup_steps": 16,
                         "actor_freeze_steps": 16, "actor_lr_ramp_steps": 16, "batch_size": 32,
                         "actor_hidden": [16], "critic_hidden": [16], "env_scale": 8,
-                        "rows": ["recipe", "no_value_transform", "paper", "envs_256"]},
+                        "rows": ["preset", "no_value_transform", "published", "envs_256"]},
             "quadrotor": {"seeds": 2, "algorithms": ["td3_bc", "td3"], "vehicles": ["nominal"],
                           "bc_episodes": 8, "scratch_episodes": 8, "num_envs": 4, "episode_steps": 20,
                           "bc_steps": 20, "expert_episodes": 2, "eval_episodes": 2, "eval_steps": 50,
@@ -177,7 +178,10 @@ def make_plan(options, argv: list[str] | None = None) -> Plan:
         entry = algorithms.get(alg)  # a variant takes its base's preset settings
         fields = {**preset.train, **preset.per_algorithm.get(entry.base, {}),
                   **preset.per_algorithm.get(alg, {}), **flags}
-        num_envs = {**fields, **entry.overrides}.get("num_envs", TrainConfig.num_envs)
+        base = presets.preset_fields(entry.base)
+        for name in options.overlay:
+            base.update(presets.overlay_fields(name, entry.base))
+        num_envs = {**base, **fields, **entry.overrides}["num_envs"]
         episodes = (options.episodes if options.episodes is not None
                     else preset.episodes.get(alg, preset.episodes[entry.base]))
         if episodes < 1:
@@ -188,7 +192,7 @@ def make_plan(options, argv: list[str] | None = None) -> Plan:
             notes.append(f"{alg}: {episodes} episodes is not a multiple of num_envs = {num_envs}; "
                          f"training {rounded}")
             episodes = rounded
-        config = entry.config(env=train_env, episodes=episodes, **fields)
+        config = entry.config(env=train_env, overlays=options.overlay, episodes=episodes, **fields)
         if config.rounds % config.chunk_rounds:
             notes.append(f"{alg}: chunk_rounds {config.chunk_rounds} does not divide its "
                          f"{config.rounds} rounds; using {config.rounds_per_chunk}")

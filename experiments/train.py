@@ -69,6 +69,11 @@ class Options:
 
     out: Path
     """output directory (results, checkpoints, expert data)"""
+    algorithm: Literal["ddpg", "td3", "td3_lstm", "td3_bc", "td3_lstm_bc"] = "td3_lstm_bc"
+    """the algorithm; its preset (uavjax/presets/<task>/<algorithm>.toml) gives every field not given"""
+    overlay: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """an overlay of the preset (uavjax/presets/<task>/overlays/<name>.toml, e.g. 'published', the
+    published TD3 learner), applied before the flags (repeatable)"""
     seeds: int = 4
     """number of seeds, trained side by side in one program"""
     first_seed: int = 0
@@ -132,22 +137,25 @@ def build_config(options: Options) -> TrainConfig:
     """The validated :class:`TrainConfig` of the parsed flags (``ConfigError``/``ValueError`` if invalid)."""
     from experiments.cli import given
 
-    fields = dataclasses.asdict(options.config)
+    from uavjax import presets
+
+    fields = {k: v for k, v in dataclasses.asdict(options.config).items() if v is not None}
     env = fields.pop("env")
     quad = given(options.quadrotor, "--quadrotor.")
+    load = lambda env: presets.load(options.algorithm, env=env, overlays=options.overlay, **fields)  # noqa: E731
     if options.task == "paper":
         if quad:
             raise UsageError(f"--quadrotor.{sorted(quad)[0].replace('_', '-')} needs --task quadrotor "
                              "(or quadrotor_randomized)")
         env["trajectory_params"] = parse_trajectory_params(env["trajectory_params"])
-        return TrainConfig(env=EnvConfig(**env), **fields)
+        return load(EnvConfig(**env))
     changed = sorted(k for k, v in env.items() if v != getattr(EnvOptions(), k))
     if changed:
         raise UsageError(f"--env.{changed[0].replace('_', '-')} sets the paper's task; with --task "
                          f"{options.task} give --quadrotor.FIELD flags")
     from uavjax.envs.quadrotor import QUADROTOR_PRESETS
 
-    return TrainConfig(env=QUADROTOR_PRESETS[options.task].replace(**quad), **fields)
+    return load(QUADROTOR_PRESETS[options.task].replace(**quad))
 
 
 def make_controller_expert(name: str, config: TrainConfig, out: Path, episodes: int, noise: float,
@@ -264,6 +272,10 @@ def train(options: Options) -> int:
         config, seeds, expert, grid, process = prepare(options)
     except OSError as e:  # an unusable --out (or a full disk) before anything ran: a bad argument
         raise UsageError(str(e)) from e
+    from uavjax import presets
+    from uavjax.runner import CONFIG_FILE
+
+    print(f"# {options.out / config.algorithm / CONFIG_FILE}\n{presets.to_toml(config)}", file=sys.stderr)
     kwargs = dict(expert=expert, resume=options.resume, progress=options.progress, process=process,
                   keep_checkpoints=options.keep_checkpoints, checkpoint_every=options.checkpoint_every,
                   checkpoint_interval=(options.checkpoint_seconds if options.checkpoint_every is None

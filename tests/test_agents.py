@@ -8,6 +8,7 @@ from numpy_twins import (as_np, np_actor, np_critic, np_critic_inputs, np_critic
                          np_policy)
 from uavjax.agents.td3 import Demonstrations, Transitions, bc_loss, make_agent
 from uavjax.config import TrainConfig
+from uavjax import presets
 
 
 def perturbed(state):
@@ -17,11 +18,11 @@ def perturbed(state):
 
 
 def small_config(**kw):
-    base = dict(algorithm="td3", recipe="paper", episodes=4, num_envs=4, actor_hidden=(8, 8),
+    base = dict(algorithm="td3", overlays=("published",), episodes=4, num_envs=4, actor_hidden=(8, 8),
                 critic_hidden=(8, 8),
                 batch_size=4, buffer_steps=10, warmup_steps=1, actor_freeze_steps=0,
-                env=TrainConfig().env.replace(episode_steps=10))
-    return TrainConfig(**{**base, **kw})
+                env=presets.load().env.replace(episode_steps=10))
+    return presets.load(**{**base, **kw})
 
 
 def random_batch(key, b=5, k=1):
@@ -196,8 +197,8 @@ def variant(algorithm, **kw):
 
 
 ACTOR_LOSS_VARIANTS = [  # algorithm, bc_regularisation, critic_input
-    ("td3", "none", "own"), ("td3_bc", "paper", "own"), ("td3_bc", "td3bc", "own"),
-    ("td3_lstm", "none", "actor_features"), ("td3_lstm_bc", "paper", "actor_features"),
+    ("td3", "none", "own"), ("td3_bc", "weighted", "own"), ("td3_bc", "td3bc", "own"),
+    ("td3_lstm", "none", "actor_features"), ("td3_lstm_bc", "weighted", "actor_features"),
     ("td3_lstm_bc", "td3bc", "own"), ("td3_bc", "qfilter", "own"),
     ("td3_lstm_bc", "qfilter", "actor_features"),
 ]
@@ -229,7 +230,7 @@ def test_actor_loss_matches_numpy(algorithm, regularisation, critic_input):
             assert 0 < keep.sum() < keep.size  # a mixed filter, else the test could not tell
             errors = errors * keep
         bc = np.mean(errors)
-        expected = (0.3 * bc - 0.7 * q1.mean() if regularisation == "paper"
+        expected = (0.3 * bc - 0.7 * q1.mean() if regularisation == "weighted"
                     else bc - 2.0 * q1.mean() / (np.abs(q1).mean() + 1e-6))
     np.testing.assert_allclose(float(loss), expected, rtol=1e-5, atol=1e-6)
 
@@ -252,7 +253,7 @@ def linear_critics(state, weights):
     return critic
 
 
-@pytest.mark.parametrize("regularisation", ["none", "paper", "td3bc", "qfilter"])
+@pytest.mark.parametrize("regularisation", ["none", "weighted", "td3bc", "qfilter"])
 def test_actor_gradient_on_a_linear_critic(regularisation):
     """∇θ of each actor loss by the chain rule through the actor's Jacobian, on a critic with
     ``∂Q_1/∂a = w/5``: ``none`` -(1/B)Σ J_jᵀw/5; ``paper`` λ∇L_BC - (1-λ)(1/B)Σ J_jᵀw/5; ``td3bc``
@@ -288,8 +289,8 @@ def test_actor_gradient_on_a_linear_critic(regularisation):
         d_bc = jax.tree.map(lambda j: 2.0 * np.einsum("bi...,bi->...", np.asarray(j, np.float64), err)
                             / err.shape[0], jac_d)
         mean_abs_q = np.mean(np.asarray(act(state.actor, batch.obs_window), np.float64) @ w / 5.0 + 10.0)
-        q_weight = 0.7 if regularisation == "paper" else 2.0 / (mean_abs_q + 1e-6)
-        bc_weight = 0.3 if regularisation == "paper" else 1.0
+        q_weight = 0.7 if regularisation == "weighted" else 2.0 / (mean_abs_q + 1e-6)
+        bc_weight = 0.3 if regularisation == "weighted" else 1.0
         expected = jax.tree.map(lambda b, q: bc_weight * b - q_weight * q, d_bc, d_mean_q)
     _assert_tree_close(grad, expected, rtol=1e-4, atol=1e-6)
 

@@ -35,7 +35,7 @@ from uavjax.envs.uav_env import EnvConfig
 from uavjax.policy import META_FILE, PolicyError, load_policy, save_policy
 from uavjax.runner import OutputError, run_training
 
-from tiny_run import CONFIG, EPISODE_STEPS, SEEDS, TINY, tiny_expert  # noqa: F401
+from tiny_run import tiny_flags, CONFIG, EPISODE_STEPS, SEEDS, TINY, tiny_expert  # noqa: F401
 ENV10 = EnvConfig(episode_steps=10)
 SMALL = dict(algorithm="td3", env=ENV10, episodes=16, num_envs=4, batch_size=16, buffer_steps=40,
              warmup_steps=4, actor_hidden=(16,), critic_hidden=(16,))
@@ -83,8 +83,8 @@ CONFIG_CASES = {
                                  "of integers >= 1"),
     "string for a flag": (lambda: TrainConfig(**dict(SMALL, bootstrap_truncation="yes")),
                           "TrainConfig.bootstrap_truncation = 'yes' is invalid: allowed True or False"),
-    "BC regularisation without BC": (lambda: TrainConfig(**dict(SMALL, bc_regularisation="paper")),
-                                     "TrainConfig.bc_regularisation = 'paper' is invalid: allowed "
+    "BC regularisation without BC": (lambda: TrainConfig(**dict(SMALL, bc_regularisation="weighted")),
+                                     "TrainConfig.bc_regularisation = 'weighted' is invalid: allowed "
                                      "'none' unless the algorithm is td3_bc or td3_lstm_bc"),
     "unknown critic input": (lambda: TrainConfig(**dict(SMALL, critic_input="shared")),
                              "TrainConfig.critic_input = 'shared' is invalid: allowed one of "
@@ -195,7 +195,7 @@ CLI_CASES = {
     "unknown flag": (["--num-env", "4"], 2, "error: Unrecognized options: --num-env"),
     "config value out of range": (["--env.dt", "-0.1"], 2,
                                   "error: EnvConfig.dt = -0.1 is invalid: allowed dt > 0 (seconds)"),
-    "unknown algorithm": (["--algorithm", "sac"], 2, "error: TrainConfig.algorithm = 'sac' is invalid"),
+    "unknown algorithm": (["--algorithm", "sac"], 2, "error: invalid choice 'sac' for argument '--algorithm'"),
     "trajectory params not NAME=VALUE": (["--env.trajectory-params", "radius"], 2,
                                          "error: --env.trajectory-params: 'radius' is not NAME=VALUE "
                                          "with a number VALUE"),
@@ -474,10 +474,7 @@ def test_cli_disk_full_while_writing_the_results_is_one_line_and_the_rerun_write
     from uavjax import policy as policy_module
 
     expert_path = _expert_file(tmp_path)
-    flags = [f"--env.episode-steps={EPISODE_STEPS}"]
-    for name, value in TINY.items():
-        flag = "--" + name.replace("_", "-")
-        flags += [flag, *map(str, value)] if isinstance(value, tuple) else [flag, str(value)]
+    flags = tiny_flags()
     out = tmp_path / "out"
     argv = ["--out", out, "--seeds", "2", "--expert", expert_path, "--no-progress", *flags]
     real = policy_module.atomic_write

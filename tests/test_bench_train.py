@@ -6,6 +6,7 @@ import math
 
 from experiments.bench.chunks import bench_chunks, bench_config, chunk_counts
 from uavjax.envs.uav_env import EnvConfig
+from uavjax import presets
 
 
 def test_bench_chunks_tiny_td3_rates_positive_and_finite():
@@ -33,8 +34,8 @@ def test_update_flops_count_the_batch_and_the_dense_layers():
     from uavjax.config import TrainConfig
 
     def counts(batch):
-        return update_flops(TrainConfig(algorithm="td3", batch_size=batch, bc_batch_size=batch, actor_hidden=(16,),
-                                        critic_hidden=(16,), recipe="paper"))
+        return update_flops(presets.load(algorithm="td3", batch_size=batch, bc_batch_size=batch, actor_hidden=(16,),
+                                        critic_hidden=(16,), overlays=("published",)))
 
     small, large = counts(32), counts(64)
     for kind in ("critic", "actor", "bc"):

@@ -21,6 +21,7 @@ from uavjax.checkpoint import Checkpointer, CheckpointError, ConfigMismatchError
 from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.trainer import TrainState, make_train
+from uavjax import presets
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -32,7 +33,7 @@ def tiny_config(**overrides) -> TrainConfig:
                   lstm_size=8, bc_steps=10, bc_batch_size=16, bc_regularisation="none",
                   chunk_rounds=2)
     fields.update(overrides)
-    return TrainConfig(**fields)
+    return presets.load(**fields)
 
 
 CONFIG = tiny_config()

@@ -11,6 +11,7 @@ from uavjax.config import TrainConfig
 from uavjax.envs.quadrotor_config import QuadrotorConfig
 from uavjax.errors import ConfigError
 from uavjax.networks import window_inputs
+from uavjax import presets
 
 
 def _windows(k, n=6, seed=0):
@@ -65,19 +66,18 @@ def test_the_agent_critic_reads_the_target_history():
 
 
 def test_critic_history_defaults_and_validation():
-    assert TrainConfig(algorithm="td3_lstm").critic_history == "target"
-    for config in (TrainConfig(algorithm="td3_lstm", recipe="paper"), TrainConfig(algorithm="td3"),
-                   TrainConfig(algorithm="td3_lstm_bc"), TrainConfig(algorithm="td3_lstm", env=QuadrotorConfig())):
+    assert presets.load(algorithm="td3_lstm").critic_history == "target"
+    for config in (presets.load(algorithm="td3_lstm", overlays=("published",)), presets.load(algorithm="td3"),
+                   presets.load(algorithm="td3_lstm_bc"), presets.load(algorithm="td3_lstm", env=QuadrotorConfig())):
         assert config.critic_history == "full"
-    assert TrainConfig(algorithm="td3_lstm").under_recipe("paper").critic_history == "full"
     for bad in ("x", 1):
         with pytest.raises(ConfigError, match="critic_history.*one of"):
-            TrainConfig(algorithm="td3_lstm", critic_history=bad)
+            presets.load(algorithm="td3_lstm", critic_history=bad)
     with pytest.raises(ConfigError, match="critic_history.*quadrotor"):
-        TrainConfig(algorithm="td3_lstm", env=QuadrotorConfig(), critic_history="target")
+        presets.load(algorithm="td3_lstm", env=QuadrotorConfig(), critic_history="target")
     with pytest.raises(ConfigError, match="critic_history.*actor_features"):
-        TrainConfig(algorithm="td3_lstm", critic_input="actor_features", critic_history="target")
+        presets.load(algorithm="td3_lstm", critic_input="actor_features", critic_history="target")
     # A config saved before the field existed had a critic over every frame.
-    d = TrainConfig(algorithm="td3_lstm").to_dict()
+    d = presets.load(algorithm="td3_lstm").to_dict()
     del d["critic_history"]
     assert TrainConfig.from_dict(d).critic_history == "full"

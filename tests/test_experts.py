@@ -15,6 +15,7 @@ import pytest
 from numpy_twins import np_spiral
 from uavjax import experts
 from uavjax.envs.uav_env import EnvConfig, UAVTrackingEnv
+from uavjax import presets
 
 DT, STEPS, EPISODES = 0.1, 12, 3
 
@@ -123,7 +124,7 @@ def test_the_ablation_takes_a_trained_policy_as_its_expert(tmp_path):
     from uavjax.errors import UsageError
     from uavjax.policy import load_policy, save_policy
 
-    config = TrainConfig(algorithm="td3", actor_hidden=(8,), critic_hidden=(8,), recipe="paper",
+    config = presets.load(algorithm="td3", actor_hidden=(8,), critic_hidden=(8,), overlays=("published",),
                          actor_init_scale=1.0)
     params = make_agent(config).init(jax.random.PRNGKey(0)).actor
     seed_dir = tmp_path / "runs" / "td3" / "seed_3"

@@ -15,7 +15,7 @@ import jax
 import numpy as np
 import pytest
 
-from tiny_run import CONFIG, SEEDS, TINY, tiny_expert
+from tiny_run import tiny_flags, CONFIG, SEEDS, TINY, tiny_expert
 from uavjax import experts, load_policy
 from uavjax.checkpoint import ConfigMismatchError
 from uavjax.errors import ConfigError
@@ -135,11 +135,7 @@ def test_command_line(grid_run, tmp_path):
 
     expert_path = tmp_path / "expert.npz"
     experts.save(EXPERT, expert_path)
-    flags = []
-    for name, value in TINY.items():
-        flag = "--" + name.replace("_", "-")
-        flags += [flag, *map(str, value)] if isinstance(value, tuple) else [flag, str(value)]
-    flags += ["--env.episode-steps", str(CONFIG.env.episode_steps)]
+    flags = tiny_flags(CONFIG.env.episode_steps)
     argv = ["--out", str(tmp_path / "cli"), "--seeds", "1", "--expert", str(expert_path),
             "--grid", "actor_lr=1e-4,3e-4", "--no-progress", *flags]
     import tyro

@@ -22,11 +22,12 @@ from uavjax import experts
 from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.trainer import make_train
+from uavjax import presets
 
 SET_POINT = EnvConfig(episode_steps=20, trajectory="circle", reward_scale=1.0,
                       trajectory_params={"radius": 0.0, "center_x": 1.0, "height": 0.0})
-CONFIG = TrainConfig(
-    algorithm="td3", recipe="paper", env=SET_POINT, num_envs=16, episodes=16 * 128, updates_per_step=2,
+CONFIG = presets.load(
+    algorithm="td3", overlays=("published",), env=SET_POINT, num_envs=16, episodes=16 * 128, updates_per_step=2,
     batch_size=64, buffer_steps=400, warmup_steps=20, actor_freeze_steps=100, gamma=0.9,
     actor_lr=1e-4, actor_hidden=(32, 32), critic_hidden=(32, 32), chunk_rounds=128)
 

@@ -16,6 +16,7 @@ from uavjax.config import TrainConfig
 from uavjax.envs import EnvConfig
 from uavjax.limit import optimal_control_limit
 from uavjax.policy import load_policy, save_policy
+from uavjax import presets
 
 STEPS = 20
 REFS = ["spiral/default", "waypoints/test"]
@@ -25,7 +26,7 @@ DISTS = ["none", "action_noise"]
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    config = TrainConfig(algorithm="td3", env=EnvConfig(episode_steps=STEPS), actor_hidden=(8,),
+    config = presets.load(algorithm="td3", env=EnvConfig(episode_steps=STEPS), actor_hidden=(8,),
                          critic_hidden=(8,))
     agent = make_agent(config)
     for seed in (0, 1):

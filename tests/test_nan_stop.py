@@ -25,7 +25,7 @@ from uavjax import experts, runner
 from uavjax.checkpoint import Checkpointer, host_copy
 from uavjax.runner import NonFiniteError, run_training
 
-from tiny_run import CONFIG, EPISODE_STEPS, SEEDS, TINY, tiny_expert  # noqa: F401
+from tiny_run import tiny_flags, CONFIG, EPISODE_STEPS, SEEDS, TINY, tiny_expert  # noqa: F401
 BAD = 1  # the seed index that goes wrong
 RPC = CONFIG.rounds_per_chunk
 
@@ -228,10 +228,7 @@ def test_cli_reports_the_stop_in_one_line_with_exit_status_1(reference, programs
 
     expert_path = tmp_path / "expert.npz"
     experts.save(EXPERT, expert_path)
-    flags = [f"--env.episode-steps={EPISODE_STEPS}"]
-    for name, value in TINY.items():
-        flag = "--" + name.replace("_", "-")
-        flags += [flag, *map(str, value)] if isinstance(value, tuple) else [flag, str(value)]
+    flags = tiny_flags()
     out = tmp_path / "out"
     with faulty_chunk(monkeypatch, programs, 1, None, _actor_params_out):
         rc = main(["--out", str(out), "--seeds", "2", "--expert", str(expert_path), "--no-progress",

@@ -17,13 +17,14 @@ from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig, UAVTrackingEnv
 from uavjax.policy import META_FILE, PARAMS_FILE, Policy, PolicyError, load_policy, save_policy
 from uavjax.trainer import window_policy
+from uavjax import presets
 
 ENV = EnvConfig(episode_steps=12)
 
 
 def config_for(algorithm: str) -> TrainConfig:
     # The paper recipe: its actors start away from zero, so that equal actions say something.
-    return TrainConfig(algorithm=algorithm, recipe="paper", env=ENV, window=4 if "lstm" in algorithm else None,
+    return presets.load(algorithm=algorithm, overlays=("published",), env=ENV, window=4 if "lstm" in algorithm else 1,
                        episodes=16, num_envs=4, batch_size=16, buffer_steps=40, warmup_steps=4,
                        actor_freeze_steps=0, actor_hidden=(16,), critic_hidden=(16,), lstm_size=8,
                        bc_steps=0, bc_regularisation="none", chunk_rounds=2)

@@ -17,16 +17,17 @@ from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.processes import ProcessShare, share
 from uavjax.runner import run_training
+from uavjax import presets
 
 REPO = Path(__file__).resolve().parents[1]
 SIZES = dict(algorithm="td3", window=1, episodes=16, num_envs=4, updates_per_step=1, batch_size=16,
              buffer_steps=40, warmup_steps=4, policy_delay=2, actor_freeze_steps=0, actor_hidden=(16,),
-             critic_hidden=(16,), chunk_rounds=2, recipe="paper")
-CONFIG = TrainConfig(env=EnvConfig(episode_steps=10), **SIZES)
+             critic_hidden=(16,), chunk_rounds=2)
+CONFIG = presets.load(env=EnvConfig(episode_steps=10), overlays=("published",), **SIZES)
 
 
 def _flags() -> list[str]:
-    flags = ["--env.episode-steps", "10"]
+    flags = ["--env.episode-steps", "10", "--overlay", "published"]
     for name, value in SIZES.items():
         flags += [f"--{name.replace('_', '-')}", *(map(str, value) if isinstance(value, tuple) else [str(value)])]
     return flags

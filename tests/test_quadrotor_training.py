@@ -25,6 +25,7 @@ from uavjax.networks import input_features, window_inputs
 from uavjax.quadrotor_control import TUNED_GAINS, lee_controller
 from uavjax.runner import run_training
 from uavjax.trainer import make_train
+from uavjax import presets
 
 STEPS = 20
 ENV = QuadrotorConfig(episode_steps=STEPS, reference_distribution="train", initial_state="random")
@@ -44,14 +45,14 @@ def test_task_registry():
 
 
 def test_config_round_trip_and_task_defaults():
-    c = TrainConfig(algorithm="td3", env=ENV, **TINY)
+    c = presets.load(algorithm="td3", env=ENV, **TINY)
     assert c.task == "quadrotor" and c.gamma == 0.99 and c.exploration_noise == 0.2
     d = json.loads(json.dumps(c.to_dict()))
     assert d["task"] == "quadrotor" and TrainConfig.from_dict(d) == c
-    paper = TrainConfig(algorithm="td3")
+    paper = presets.load(algorithm="td3")
     assert "task" not in paper.to_dict() and paper.gamma == 0.95 and paper.exploration_noise == 1.0
     with pytest.raises(ConfigError, match="exploring_start_velocity"):
-        TrainConfig(algorithm="td3", env=ENV, exploring_start_velocity=1.0, **TINY)
+        presets.load(algorithm="td3", env=ENV, exploring_start_velocity=1.0, **TINY)
     with pytest.raises(ConfigError, match="TrainConfig.env"):
         TrainConfig(algorithm="td3", env={"dt": 0.01})
 
@@ -79,7 +80,7 @@ def test_input_features_divide_by_the_task_scale():
 
 
 def test_td_target_does_not_bootstrap_past_a_termination():
-    config = TrainConfig(algorithm="td3", env=ENV, **TINY)
+    config = presets.load(algorithm="td3", env=ENV, **TINY)
     agent = make_agent(config)
     state = agent.init(jax.random.PRNGKey(0))
     hp = config.hyperparams().replace(target_noise=jnp.float32(0.0))
@@ -119,7 +120,7 @@ def test_replay_keeps_terminations_through_n_step_samples():
 @pytest.fixture(scope="module")
 def crashing_run():
     """A td3 chunk on a task where every episode crashes within a few steps (error bound 5 mm)."""
-    config = TrainConfig(algorithm="td3", env=ENV.replace(max_position_error=0.005, initial_position_range=0.003),
+    config = presets.load(algorithm="td3", env=ENV.replace(max_position_error=0.005, initial_position_range=0.003),
                          **TINY)
     trainer = make_train(config)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), experts.placeholder(34, 4))
@@ -171,7 +172,7 @@ def test_lee_expert_dataset_and_bc_run(tmp_path):
                                    rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="unknown for the quadrotor task"):
         experts.controller_expert("pd", ENV)
-    config = TrainConfig(algorithm="td3_lstm_bc", env=ENV, **{**TINY, "window": 2})
+    config = presets.load(algorithm="td3_lstm_bc", env=ENV, **{**TINY, "window": 2})
     result = run_training(config, [0], tmp_path / "run", expert=data, progress=False)
     policy = uavjax.load_policy(result.seed_dirs[0])
     assert policy.config.task == "quadrotor" and policy.window == 2
@@ -181,7 +182,7 @@ def test_lee_expert_dataset_and_bc_run(tmp_path):
     assert action.shape == (4,) and carry.shape == (2, 34) and np.all(np.abs(action) <= 1.0)
     with pytest.raises(ValueError, match=r"\(34,\)"):
         policy.act(policy.reset(obs), np.zeros(15, np.float32))
-    paper = TrainConfig(algorithm="td3_bc", env=EnvConfig(episode_steps=STEPS), **TINY)
+    paper = presets.load(algorithm="td3_bc", env=EnvConfig(episode_steps=STEPS), **TINY)
     with pytest.raises(ValueError, match="another task"):
         run_training(paper, [0], tmp_path / "other", expert=data, progress=False)
 
@@ -276,7 +277,7 @@ def test_privileged_policy_acts_on_the_actor_part_alone(tmp_path):
     from uavjax.policy import Policy
 
     cfg = ENV.replace(privileged_observation=True)
-    config = TrainConfig(algorithm="td3", env=cfg, **TINY)
+    config = presets.load(algorithm="td3", env=cfg, **TINY)
     agent = make_agent(config)
     params = agent.init(jax.random.PRNGKey(2)).actor
     params = jax.tree.map(lambda x: x + 0.1 * jax.random.normal(jax.random.PRNGKey(3), x.shape), params)

@@ -1,5 +1,5 @@
-"""The from-scratch (``stable``) recipe's elements, each against an independent computation, and the
-recipe mechanism itself (the paper's forms one flag away, every element's off-setting the old code)."""
+"""The from-scratch learner's elements, each against an independent computation (and each element's
+off-setting the published form)."""
 import dataclasses
 
 import jax
@@ -10,63 +10,10 @@ import pytest
 from numpy_twins import as_np, np_actor, np_critic, np_policy
 from test_agents import _assert_tree_close, _changed, perturbed, random_batch, small_config
 from uavjax.agents.td3 import make_agent, squash, unsquash
-from uavjax.config import RECIPES, TrainConfig
+from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig, UAVTrackingEnv
 from uavjax.errors import ConfigError
 from uavjax.trainer import exploration_scales, ramped_hyperparams
-
-
-# -- the recipes ------------------------------------------------------------------------------------
-def test_paper_recipe_is_the_old_learner():
-    """The values the learner had before the recipes (written out here, not read from RECIPES)."""
-    c = TrainConfig(algorithm="td3", recipe="paper")
-    assert (c.actor_lr, c.tau, c.exploration_noise, c.exploration_noise_min, c.target_noise,
-            c.target_noise_clip, c.actor_freeze_steps, c.chunk_rounds) == (
-        1e-4, 0.005, 0.5, 0.5, 0.2, 0.5, 400, 16)
-    assert (c.target_update, c.critic_value_scale, c.actor_init_scale, c.actor_lr_ramp_steps,
-            c.actor_lr_final_fraction, c.exploring_start_velocity) == ("with_actor", 0.0, 0.01, 0, 1.0, 0.0)
-    assert not c.per_env_noise and c.training_env() == c.env
-
-
-@pytest.mark.parametrize("algorithm, recipe", [("ddpg", "stable"), ("td3", "stable"),
-                                               ("td3_lstm", "stable"), ("td3_bc", "stable"),
-                                               ("td3_lstm_bc", "stable")])
-def test_default_recipe_per_algorithm(algorithm, recipe):
-    c = TrainConfig(algorithm=algorithm)
-    assert c.recipe == recipe
-    for name, value in RECIPES[recipe].items():
-        assert getattr(c, name) == (c.exploration_noise if value is None else value), name
-    assert TrainConfig(algorithm="td3_lstm").actor_lr == 1e-4 == TrainConfig(algorithm="td3").actor_lr
-
-
-def test_lstm_window_per_recipe():
-    assert TrainConfig(algorithm="td3_lstm").window == 2
-    assert TrainConfig(algorithm="td3_lstm_bc").window == 2
-    assert TrainConfig(algorithm="td3_lstm_bc", recipe="paper").window == 8
-    assert TrainConfig(algorithm="td3_lstm", recipe="paper").window == 8
-    assert TrainConfig(algorithm="td3").window == 1 and TrainConfig(algorithm="td3_lstm", window=5).window == 5
-
-
-def test_a_given_field_beats_the_recipe_and_the_dict_round_trips():
-    c = TrainConfig(algorithm="td3", tau=0.01, exploration_noise=0.05)
-    assert c.recipe == "stable" and c.tau == 0.01 and c.target_update == "every_update"
-    assert c.exploration_noise_min == 0.05  # the recipe's 0.1, capped at the noise
-    assert TrainConfig.from_dict(c.to_dict()) == c
-
-
-@pytest.mark.parametrize("fields, message", [
-    (dict(recipe="fast"), "TrainConfig.recipe = 'fast' is invalid: allowed one of ('paper', 'stable')"),
-    (dict(target_update="never"), "TrainConfig.target_update = 'never' is invalid"),
-    (dict(critic_value_scale=-1.0), "TrainConfig.critic_value_scale = -1.0 is invalid"),
-    (dict(exploration_noise_min=0.7), "TrainConfig.exploration_noise_min = 0.7 is invalid: allowed "
-                                      "a number in [0, exploration_noise = 0.5]"),
-    (dict(actor_lr_ramp_steps=-3), "TrainConfig.actor_lr_ramp_steps = -3 is invalid"),
-    (dict(exploring_start_velocity=float("nan")), "TrainConfig.exploring_start_velocity = nan"),
-])
-def test_bad_recipe_fields_are_named(fields, message):
-    with pytest.raises(ConfigError) as e:
-        TrainConfig(algorithm="td3", exploration_noise=0.5, **fields)
-    assert message in str(e.value)
 
 
 # -- the value transform ----------------------------------------------------------------------------
@@ -174,19 +121,10 @@ def test_velocity_feedback_starts_as_a_damper_and_learns(algorithm):
                                rtol=1e-4, atol=1e-5)
 
 
-def test_actor_init_damping_defaults_and_off_setting():
-    """The stable recipe's damper for DDPG, TD3 and TD3-LSTM on the paper's task, none for the BC
-    agents (they start from a clone), the paper recipe or the quadrotor; 0 leaves the parameters
-    exactly those of the actor without it; bad values name the field."""
-    from uavjax.config import STABLE_ACTOR_INIT_DAMPING
+def test_actor_init_damping_off_setting_and_validation():
+    """0 leaves the parameters exactly those of the actor without the term; bad values name the field."""
     from uavjax.envs.quadrotor_config import QuadrotorConfig
 
-    for algorithm in ("ddpg", "td3", "td3_lstm"):
-        assert TrainConfig(algorithm=algorithm).actor_init_damping == STABLE_ACTOR_INIT_DAMPING > 0
-        assert TrainConfig(algorithm=algorithm, recipe="paper").actor_init_damping == 0.0
-    for algorithm in ("td3_bc", "td3_lstm_bc"):
-        assert TrainConfig(algorithm=algorithm).actor_init_damping == 0.0
-    assert TrainConfig(algorithm="td3", env=QuadrotorConfig()).actor_init_damping == 0.0
     for algorithm in ("td3", "td3_lstm"):
         off = make_agent(small_config(algorithm=algorithm, actor_init_damping=0.0)).init(jax.random.PRNGKey(0))
         on = make_agent(small_config(algorithm=algorithm, actor_init_damping=0.3)).init(jax.random.PRNGKey(0))
@@ -254,62 +192,9 @@ def test_training_env_starts_moving_and_evaluation_at_rest():
     assert dataclasses.replace(config, exploring_start_velocity=0.0).training_env() == config.env
 
 
-def test_a_recipe_is_not_replaced_on_a_built_config():
-    """``replace(recipe=...)`` would relabel a config whose fields came from the old recipe (the
-    ablation's paper-recipe rows once trained under stable values that way): refused, and the
-    ablation builds each method's config whole, so a method's recipe sets what it governs."""
-    from experiments.studies import ablation
-
-    c = TrainConfig(algorithm="td3_lstm_bc")
-    with pytest.raises(ConfigError, match="replace\\(recipe='paper'\\).*under_recipe"):
-        c.replace(recipe="paper")
-    assert c.replace(recipe="stable") == c
-    paper = ablation.train_config(ablation.Args(), "bc_td3bc")
-    assert (paper.recipe, paper.window, paper.tau, paper.target_update, paper.bc_regularisation) == (
-        "paper", 8, RECIPES["paper"]["tau"], "with_actor", "td3bc")
-    stable = ablation.train_config(ablation.Args(), "bc_qfilter")
-    assert (stable.recipe, stable.window, stable.tau, stable.bc_regularisation) == (
-        "stable", 2, RECIPES["stable"]["tau"], "qfilter")
-
-
-def test_under_recipe_re_resolves_what_the_recipe_governs_and_keeps_the_rest():
-    """``under_recipe`` gives the config built whole under the other recipe, with the task, the
-    algorithm and the sizes kept, and a governed field kept only when asked for."""
-    from uavjax.envs.uav_env import EnvConfig
-
-    sizes = dict(algorithm="td3_lstm_bc", batch_size=64, actor_hidden=(32,), episodes=640,
-                 env=EnvConfig(dt=0.05))
-    stable = TrainConfig(**sizes)
-    assert stable.under_recipe("paper") == TrainConfig(recipe="paper", **sizes)
-    assert stable.under_recipe("paper").under_recipe("stable") == stable
-    kept = stable.under_recipe("paper", window=2, tau=0.01)
-    assert kept == TrainConfig(recipe="paper", window=2, tau=0.01, **sizes)
-    assert (kept.window, kept.tau, kept.bc_regularisation) == (2, 0.01, "td3bc")
-    with pytest.raises(ConfigError, match="recipe"):
-        stable.under_recipe("fast")
-
-
-def test_every_algorithm_has_a_default_length_and_recipe():
-    from uavjax.config import ALGORITHMS, DEFAULT_EPISODES, DEFAULT_EPISODES_PER_TASK, DEFAULT_RECIPES
-
-    assert tuple(DEFAULT_EPISODES) == ALGORITHMS and tuple(DEFAULT_RECIPES) == ALGORITHMS
-    assert all(tuple(per_task) == ALGORITHMS for per_task in DEFAULT_EPISODES_PER_TASK.values())
-    assert all(TrainConfig(algorithm=a).episodes == DEFAULT_EPISODES[a] for a in ALGORITHMS)
-
-
-def test_policy_delay_defaults():
-    # 3 only for TD3-LSTM-BC under the stable recipe on the paper's task (uavjax.defaults); TD3's 2
-    # elsewhere, DDPG's effective 1; an explicit value and a saved config's value are kept.
-    from uavjax.envs import QuadrotorConfig
-
-    assert TrainConfig(algorithm="td3_lstm_bc").policy_delay == 3
-    for config in (TrainConfig(algorithm="td3_lstm_bc", recipe="paper"), TrainConfig(algorithm="td3_bc"),
-                   TrainConfig(algorithm="td3_lstm"), TrainConfig(algorithm="td3_lstm_bc", env=QuadrotorConfig())):
-        assert config.policy_delay == 2
-    assert TrainConfig(algorithm="ddpg").effective_policy_delay == 1
-    assert TrainConfig(algorithm="td3_lstm_bc").under_recipe("paper").policy_delay == 2
-    assert TrainConfig(algorithm="td3_lstm_bc", recipe="paper").under_recipe("stable").policy_delay == 3
-    assert TrainConfig(algorithm="td3_lstm_bc", policy_delay=2).policy_delay == 2
+def test_policy_delay_is_kept_and_validated():
+    assert TrainConfig(algorithm="ddpg", policy_delay=3).effective_policy_delay == 1
+    assert TrainConfig(algorithm="td3_lstm_bc", policy_delay=2).effective_policy_delay == 2
     d = TrainConfig(algorithm="td3_lstm_bc", policy_delay=4).to_dict()
     assert TrainConfig.from_dict(d).policy_delay == 4
     with pytest.raises(ConfigError, match="policy_delay"):

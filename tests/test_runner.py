@@ -30,7 +30,7 @@ from uavjax.trainer import window_policy
 
 REPO = Path(__file__).resolve().parents[1]
 
-from tiny_run import CONFIG, EPISODE_STEPS, SEEDS, TINY, tiny_expert  # noqa: F401
+from tiny_run import tiny_flags, CONFIG, EPISODE_STEPS, SEEDS, TINY, tiny_expert  # noqa: F401
 
 
 
@@ -268,11 +268,7 @@ def test_argument_errors():
 
 # -- the command line -------------------------------------------------------------------------------
 def cli_flags(config: TrainConfig) -> list[str]:
-    flags = [f"--env.episode-steps={config.env.episode_steps}"]
-    for name, value in TINY.items():
-        flag = "--" + name.replace("_", "-")
-        flags += [flag, *map(str, value)] if isinstance(value, tuple) else [flag, str(value)]
-    return flags
+    return tiny_flags(config.env.episode_steps)
 
 
 def test_cli_trains_with_a_pd_expert(full, tmp_path, capsys):
@@ -326,9 +322,10 @@ def test_cli_config_error_is_one_line(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == "error: TrainConfig.episodes = 100 is invalid: allowed a multiple of num_envs = 16"
     assert not any("Traceback" in line for line in err)
-    assert main(["--out", "/nonexistent", "--algorithm", "sac"]) == 2
-    assert capsys.readouterr().err.strip().splitlines()[-1].startswith("error: TrainConfig.algorithm = 'sac'")
-
+    with pytest.raises(SystemExit) as e:  # a parse error
+        main(["--out", "/nonexistent", "--algorithm", "sac"])
+    assert e.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith("error: invalid choice 'sac' for argument '--algorithm'")
 
 def test_cli_damaged_expert_file_is_refused(tmp_path, capsys):
     from experiments.train import main

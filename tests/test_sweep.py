@@ -337,11 +337,11 @@ def test_presets_and_overrides():
     assert quick.algorithms == ("td3_lstm_bc", "td3_bc", "td3_lstm", "td3", "ddpg")
     assert quick.expert["spec"] == "pd"
     assert quick.studies == {} and make_plan(Options(preset="smoke")).studies == {}
-    paper = make_plan(Options(preset="paper"))
+    paper = make_plan(Options(preset="protocol"))
     assert paper.expert["spec"] == "trained"
     assert list(paper.studies) == ["general_tracker", "ablation", "learner", "quadrotor"]  # at the studies' own sizes
     assert paper.studies["ablation"]["seeds"] == 4 and paper.studies["general_tracker"]["bc_steps"] == 60000
-    assert make_plan(Options(preset="paper", studies=())).studies == {}
+    assert make_plan(Options(preset="protocol", studies=())).studies == {}
     assert list(make_plan(Options(studies=("ablation", "general_tracker", "ablation"))).studies) == [
         "ablation", "general_tracker"]
     for config in paper.configs.values():

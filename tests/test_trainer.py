@@ -19,6 +19,7 @@ from uavjax import experts, replay
 from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.trainer import make_train
+from uavjax import presets
 
 
 def _same(a, b) -> bool:
@@ -31,9 +32,9 @@ def _host(tree):
 
 # -- schedule: warm-up, random warm-up, actor freeze, policy delay with 2 updates per step --------
 # 2 envs × 3-step episodes, 6 rounds in 3 chunks of 2: global lockstep steps g = 0 … 17.
-SCHEDULE = TrainConfig(
-    algorithm="td3", recipe="paper", window=1, episodes=12, num_envs=2, updates_per_step=2, policy_delay=4,
-    warmup_steps=5, actor_freeze_steps=3, random_warmup=True, exploration_noise=0.0, batch_size=4,
+SCHEDULE = presets.load(
+    algorithm="td3", overlays=("published",), window=1, episodes=12, num_envs=2, updates_per_step=2, policy_delay=4,
+    warmup_steps=5, actor_freeze_steps=3, random_warmup=True, exploration_noise=0.0, exploration_noise_min=0.0, batch_size=4,
     buffer_steps=18, actor_hidden=(8,), critic_hidden=(8,), chunk_rounds=2,
     env=EnvConfig(episode_steps=3))
 # By hand (TrainConfig's docstring): g < 5 act uniformly at random and do not update; from g = 5 each
@@ -133,11 +134,11 @@ def test_actions_are_random_in_the_warmup_then_the_online_policy(schedule_run):
 
 
 # -- behaviour cloning, the Adam reset, exploration noise and n-step targets through the trainer ---
-BC = TrainConfig(
+BC = presets.load(
     algorithm="td3_bc", window=1, episodes=8, num_envs=4, updates_per_step=1, warmup_steps=10,
     actor_freeze_steps=10, exploration_noise=0.5, n_step=3, batch_size=16, buffer_steps=20,
     bc_steps=5, bc_batch_size=8, actor_hidden=(8,), critic_hidden=(8,), chunk_rounds=2,
-    recipe="paper", env=EnvConfig(episode_steps=10))  # the paper's constant exploration noise
+    overlays=("published",), env=EnvConfig(episode_steps=10))  # the paper's constant exploration noise
 
 
 @pytest.fixture(scope="module")

@@ -12,13 +12,15 @@ import numpy as np
 from uavjax import experts
 from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
+from uavjax import presets
 
 TINY = dict(algorithm="td3_bc", window=1, episodes=16, num_envs=4, updates_per_step=1,
             batch_size=16, buffer_steps=40, warmup_steps=4, policy_delay=2, actor_freeze_steps=0,
             actor_hidden=(16,), critic_hidden=(16,), lstm_size=8, bc_steps=10, bc_batch_size=16,
-            bc_regularisation="none", chunk_rounds=2, recipe="paper")
+            bc_regularisation="none", chunk_rounds=2)
+OVERLAYS = ("published",)
 EPISODE_STEPS = 10
-CONFIG = TrainConfig(env=EnvConfig(episode_steps=EPISODE_STEPS), **TINY)
+CONFIG = presets.load(env=EnvConfig(episode_steps=EPISODE_STEPS), overlays=OVERLAYS, **TINY)
 SEEDS = (0, 1)
 
 
@@ -29,3 +31,12 @@ def tiny_expert() -> experts.ExpertDataset:
     return experts.ExpertDataset(
         observations=jnp.asarray(rng.normal(size=(3, EPISODE_STEPS, 15)), jnp.float32),
         actions=jnp.asarray(rng.uniform(-5, 5, size=(3, EPISODE_STEPS, 6)), jnp.float32))
+
+
+def tiny_flags(episode_steps: int = EPISODE_STEPS) -> list[str]:
+    """The ``experiments.train`` flags of :data:`CONFIG` (with ``--algorithm``)."""
+    flags = [f"--env.episode-steps={episode_steps}", *(f for name in OVERLAYS for f in ("--overlay", name))]
+    for name, value in TINY.items():
+        flag = "--" + name.replace("_", "-")
+        flags += [flag, *map(str, value)] if isinstance(value, tuple) else [flag, str(value)]
+    return flags

@@ -20,9 +20,10 @@ from __future__ import annotations
 import dataclasses
 import re
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
-from uavjax.config import ALGORITHMS, TrainConfig
+from uavjax import presets
+from uavjax.config import ALGORITHM_TRAITS, ALGORITHMS, TrainConfig
 from uavjax.validation import check_known_fields
 
 
@@ -36,15 +37,16 @@ class Algorithm:
     overrides: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     description: str = ""
 
-    def config(self, **fields: Any) -> TrainConfig:
-        """The ``TrainConfig`` of this algorithm: ``fields`` (shared settings such as a preset's),
-        then the entry's own ``overrides`` on top."""
-        return TrainConfig(**{**fields, **self.overrides, "algorithm": self.base})
+    def config(self, *, env: Any = None, overlays: Sequence[str] = (), **fields: Any) -> TrainConfig:
+        """The ``TrainConfig`` of this algorithm: its base's preset on ``env``'s task
+        (:func:`uavjax.presets.load`), the ``overlays``, ``fields`` (shared settings such as a
+        sweep's), then the entry's own ``overrides`` on top."""
+        return presets.load(self.base, env=env, overlays=overlays, **{**fields, **self.overrides})
 
     @property
     def clones_expert(self) -> bool:
         """Whether it needs an expert dataset (behaviour-cloning pre-training)."""
-        return self.base.endswith("_bc")
+        return ALGORITHM_TRAITS[self.base].behaviour_cloning
 
 
 _REGISTRY: dict[str, Algorithm] = {}

@@ -97,6 +97,7 @@ def config_differences(saved: dict, current: dict) -> list[str]:
 def config_mismatches(saved: dict, config: TrainConfig) -> tuple[list[str], list[str]]:
     """``(mismatching, added)`` dotted names between a checkpoint's config dict and ``config``; a field
     the checkpoint lacks that ``config`` holds at its default is *added*, not a mismatch."""
+    saved = type(config).upgrade_dict(saved) if isinstance(saved, dict) else saved
     differ = config_differences(saved, config.to_dict())
     if not differ:
         return [], []

@@ -21,14 +21,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavjax import evaluation, experts
+from uavjax import evaluation, experts, presets
 from uavjax.cluster_checkpoint import open_checkpointer
 from uavjax.checkpoint import Checkpointer, CheckpointError, ConfigMismatchError, expert_digest, host_copy
 from uavjax.config import TrainConfig
 from uavjax.envs.tasks import task_of
 from uavjax.experts import ExpertDataset
 from uavjax.grid import Grid, as_grid
-from uavjax.io import atomic_text, to_jsonable
+from uavjax.io import atomic_text, atomic_write, to_jsonable
 from uavjax.nonfinite import NonFiniteError, check_finite, has_nonfinite
 from uavjax.policy import load_policy, save_policy
 from uavjax.processes import ProcessShare
@@ -38,6 +38,9 @@ from uavjax.run_dir import (OutputError, check_output_dir, check_run_dir, checkp
 from uavjax.run_logs import (EVAL_FIELDS, append, complete_logs, empty_logs, write_bc_loss_csv,
                              write_round_csv)
 from uavjax.validation import is_integer
+
+CONFIG_FILE = "config.toml"
+"""The run's resolved config in ``<out>/<name>/`` (:func:`uavjax.presets.read` loads it)."""
 
 
 @dataclasses.dataclass
@@ -163,6 +166,11 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
     with open_checkpointer(ckpt_dir, keep=keep_checkpoints) as ckpt:
         prepare_run_dir(ckpt, run_dir, config, seeds, expert_sha, resume=resume, overwrite=overwrite,
                          progress=progress, grid=grid_json)
+        try:
+            atomic_write(run_dir / CONFIG_FILE, presets.to_toml(config))
+        except OSError as e:
+            raise OutputError(f"writing {run_dir / CONFIG_FILE} failed ({type(e).__name__}: {e}); "
+                              "nothing was trained") from None
         programs = _program_entry(config, S, expert)
         # Find the checkpoint to resume from first: a config mismatch fails before any compile.
         restored = None

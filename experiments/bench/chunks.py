@@ -19,9 +19,9 @@ DEFAULT_ALGORITHMS = ("ddpg", "td3", "td3_lstm", "td3_bc", "td3_lstm_bc")
 # -- configuration and schedule -------------------------------------------------------------------
 def bench_config(algorithm: str, chunk_rounds: int = 1, **overrides: Any):
     """The default config of ``algorithm`` with the benchmark's schedule (see the module docstring)."""
-    from uavjax.config import TrainConfig
+    from uavjax import presets
 
-    base = TrainConfig(algorithm=algorithm)
+    base = presets.load(algorithm)
     config = base.replace(chunk_rounds=chunk_rounds, **overrides)
     schedule: dict[str, Any] = {}
     if "warmup_steps" not in overrides:

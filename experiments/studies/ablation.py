@@ -54,18 +54,17 @@ NOISE_EPISODES = 8
 
 METHODS: dict[str, dict] = {
     "bc_only": {},                                # Phase 1 only (the online phase is not run)
-    # The online phase on the paper's learner (the `paper` recipe): Algorithm 1, plain TD3 after BC;
+    # The online phase on the published learner (the `published` overlay): Algorithm 1, plain TD3 after BC;
     # TD3+BC (this project's default before the Q-filter); the latter with 3-step targets, 3 critic
     # updates per lockstep step and α 5.
-    "bc_td3": {"recipe": "paper", "bc_regularisation": "none"},
-    "bc_td3bc": {"recipe": "paper", "bc_regularisation": "td3bc"},
-    "bc_td3bc_nstep": {"recipe": "paper", "bc_regularisation": "td3bc", "n_step": 3,
+    "bc_td3": {"overlays": ("published",), "bc_regularisation": "none"},
+    "bc_td3bc": {"overlays": ("published",), "bc_regularisation": "td3bc"},
+    "bc_td3bc_nstep": {"overlays": ("published",), "bc_regularisation": "td3bc", "n_step": 3,
                        "updates_per_step": 3, "td3bc_alpha": 5.0},
-    # The same losses on the from-scratch learner of docs/learning.md (the `stable` recipe); the
-    # Q-filtered one is the default.
-    "bc_td3_stable": {"recipe": "stable", "bc_regularisation": "none"},
-    "bc_td3bc_stable": {"recipe": "stable", "bc_regularisation": "td3bc"},
-    "bc_qfilter": {"recipe": "stable", "bc_regularisation": "qfilter"},
+    # The same losses on the preset's learner; the Q-filtered one is the preset's.
+    "bc_td3_stable": {"bc_regularisation": "none"},
+    "bc_td3bc_stable": {"bc_regularisation": "td3bc"},
+    "bc_qfilter": {"bc_regularisation": "qfilter"},
 }
 """The online phases compared: TrainConfig overrides per method."""
 
@@ -120,13 +119,12 @@ SIZE_FIELDS = ("num_envs", "bc_steps", "batch_size", "bc_batch_size", "lstm_size
 
 
 def train_config(args: Args, method: str | None = None):
-    """The TrainConfig of ``method`` (:data:`METHODS`), or, without one, of the algorithm's defaults.
-    Built in one go, so that a method's ``recipe`` sets every field it governs."""
-    from uavjax.config import TrainConfig
+    """The TrainConfig of ``method`` (:data:`METHODS`), or, without one, the algorithm's preset."""
+    from uavjax import presets
 
-    sizes = {k: getattr(args, k) for k in SIZE_FIELDS if getattr(args, k) is not None}
+    sizes = {k: getattr(args, k) for k in ("episodes", *SIZE_FIELDS) if getattr(args, k) is not None}
     overrides = METHODS[method] if method is not None else {}
-    return TrainConfig(algorithm=args.algorithm, episodes=args.episodes, **sizes, **overrides)
+    return presets.load(args.algorithm, **sizes, **overrides)
 
 
 def study_args(args: Args) -> dict:

@@ -81,11 +81,11 @@ class Args:
 
 def train_config(args: Args):
     """The study's :class:`~uavjax.config.TrainConfig`."""
-    from uavjax.config import TrainConfig
+    from uavjax import presets
 
-    # The paper recipe (TD3+BC online phase, window 8): what this study was measured with
-    # (docs/studies.md); the Q-filtered stable default has not been measured on the distribution.
-    return TrainConfig(algorithm="td3_lstm_bc", recipe="paper", env=TRAIN_ENV, episodes=args.episodes,
+    # The published learner (TD3+BC online phase, window 8): what this study was measured with;
+    # the preset's Q-filtered phase has not been measured on the distribution.
+    return presets.load("td3_lstm_bc", env=TRAIN_ENV, overlays=("published",), episodes=args.episodes,
                        bc_steps=args.bc_steps, bc_batch_size=args.bc_batch_size, bc_lr=args.bc_lr,
                        lstm_size=args.lstm_size, actor_hidden=tuple(args.actor_hidden),
                        chunk_rounds=max(1, min(4, args.episodes // 32)))

@@ -1,11 +1,11 @@
-"""What makes the from-scratch learner stable and fast: the ``stable`` recipe with each element removed
-in turn, the old (``paper``) recipe, and more envs per seed.
+"""What makes the from-scratch learner stable and fast: the algorithm's preset with each element
+removed in turn, the published learner, and more envs per seed.
 
-    python -m experiments.studies.learner [--algorithm td3] [--seeds 4] [--rows recipe no_n_step …]
+    python -m experiments.studies.learner [--algorithm td3] [--seeds 4] [--rows preset no_n_step …]
 
-Rows (:data:`ROWS`): (a) ``recipe``, the algorithm's defaults (the ``stable`` recipe); one row per
-element with that element set back to its ``paper`` value; τ at its earlier 0.05; ``paper``, the whole old recipe; (b)
-``envs_<n>``: the recipe with ``n`` envs per seed, each paired with the batch and updates per lockstep
+Rows (:data:`ROWS`): (a) ``preset``, the algorithm's preset; one row per element with that element
+set back to its published value; τ at its earlier 0.05; ``published``, the whole ``published``
+overlay; (b) ``envs_<n>``: the preset with ``n`` envs per seed, each paired with the batch and updates per lockstep
 step that :data:`ENV_ROWS` states (the episodes grow with the envs: the same lockstep steps, so the
 same number of gradient updates, with more data behind each).
 
@@ -46,13 +46,13 @@ ELEMENTS: dict[str, dict] = {
     "paper_tau_noise_freeze": {"tau": 0.005, "exploration_noise": 0.5, "target_noise": 0.2,
                                "target_noise_clip": 0.5, "actor_freeze_steps": 400},
 }
-"""(a) Each element of the ``stable`` recipe set back to its ``paper`` value (TrainConfig overrides;
+"""(a) Each element of the preset set back to its ``published`` value (TrainConfig overrides;
 ``"exploration_noise"`` as a value: the config's exploration noise)."""
 
 EARLIER_VALUES: dict[str, dict] = {
     "tau_0.05": {"tau": 0.05},
 }
-"""(a) An element of the ``stable`` recipe at the value it had before its last change (τ was 0.05
+"""(a) An element of the preset at the value it had before its last change (τ was 0.05
 until the velocity damper made 0.1 stable, docs/learning.md)."""
 
 ENV_ROWS: dict[str, dict] = {
@@ -65,7 +65,7 @@ ENV_ROWS: dict[str, dict] = {
 overrides): one update per lockstep step throughout, so more envs mean more (and less correlated)
 data behind the same updates; the larger batches use it. The buffer holds at most ~0.5 M transitions."""
 
-ROWS: tuple[str, ...] = ("recipe", *ELEMENTS, *EARLIER_VALUES, "paper", *ENV_ROWS)
+ROWS: tuple[str, ...] = ("preset", *ELEMENTS, *EARLIER_VALUES, "published", *ENV_ROWS)
 THRESHOLDS = (0.06, 0.05)
 ZERO_ACTION_MAE = 2.2857
 """The zero-action policy (the vehicle left at rest) on the spiral: its overall position MAE."""
@@ -80,7 +80,7 @@ class Args:
     seeds: int = 4
     """seeds per row, trained side by side"""
     episodes: Optional[int] = None
-    """episodes per seed of the 32-env rows (default: TrainConfig's for the algorithm); an env row
+    """episodes per seed of the 32-env rows (default: the algorithm's preset's); an env row
     runs the same number of rounds"""
     rows: tuple[str, ...] = ROWS
     """rows (see ROWS)"""
@@ -101,22 +101,24 @@ SIZE_FIELDS = ("warmup_steps", "actor_freeze_steps", "actor_lr_ramp_steps", "bat
 
 
 def base_config(args: Args):
-    from uavjax.config import TrainConfig
+    from uavjax import presets
     from uavjax.envs.uav_env import EnvConfig
 
-    sizes = {k: getattr(args, k) for k in SIZE_FIELDS if getattr(args, k) is not None}
+    sizes = {k: getattr(args, k) for k in ("episodes", *SIZE_FIELDS) if getattr(args, k) is not None}
     env = EnvConfig() if args.episode_steps is None else EnvConfig(episode_steps=args.episode_steps)
-    return TrainConfig(algorithm=args.algorithm, episodes=args.episodes, env=env, **sizes)
+    return presets.load(args.algorithm, env=env, **sizes)
 
 
 def row_config(args: Args, row: str):
     """The TrainConfig of ``row``."""
     base = base_config(args)
-    if row == "recipe":
+    if row == "preset":
         return base
-    if row == "paper":
+    if row == "published":
+        from uavjax import presets
+
         keep = {k: getattr(args, k) for k in SIZE_FIELDS if getattr(args, k) is not None}
-        return base.under_recipe("paper", **keep)
+        return presets.load(args.algorithm, env=base.env, overlays=("published",), episodes=base.episodes, **keep)
     if row in ELEMENTS:
         overrides = {k: (base.exploration_noise if v == "exploration_noise" else v)
                      for k, v in ELEMENTS[row].items()}
@@ -209,8 +211,8 @@ def section(data: dict) -> str:
     return "\n".join([
         "## Extra study: the from-scratch learner, element by element",
         "",
-        f"{args.algorithm} on {args.seeds} seed(s): its defaults (the `stable` recipe), each element "
-        "set back to its `paper` value in turn, the whole `paper` recipe, and more envs per seed "
+        f"{args.algorithm} on {args.seeds} seed(s): its preset, each element "
+        "set back to its published value in turn, the whole published learner, and more envs per seed "
         "(the same lockstep steps). Overall position MAE (m) on the spiral from rest; times are wall "
         "seconds with compilation until every seed's evaluation reached the threshold. Rendered from "
         "`learner/learner.json`.",

@@ -122,10 +122,11 @@ def train_env(args: Args, vehicle: str):
 
 
 def train_config(args: Args, vehicle: str, algorithm: str):
-    from uavjax.config import TrainConfig
+    from uavjax import presets
+    from uavjax.config import ALGORITHM_TRAITS
 
-    bc = algorithm.endswith("_bc")
-    return TrainConfig(algorithm=algorithm, env=train_env(args, vehicle), num_envs=args.num_envs,
+    bc = ALGORITHM_TRAITS[algorithm].behaviour_cloning
+    return presets.load(algorithm, env=train_env(args, vehicle), num_envs=args.num_envs,
                        episodes=args.bc_episodes if bc else args.scratch_episodes, bc_steps=args.bc_steps,
                        warmup_steps=args.warmup_steps, batch_size=args.batch_size,
                        bc_batch_size=args.batch_size, actor_hidden=tuple(args.actor_hidden),

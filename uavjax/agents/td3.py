@@ -97,7 +97,7 @@ class Agent:
     num_critics: int
     policy_delay: int
     critic_input: str          # "own" | "actor_features" (LSTM actors only)
-    bc_regularisation: str     # "none" | "paper" | "td3bc" | "qfilter"
+    bc_regularisation: str     # "none" | "weighted" | "td3bc" | "qfilter"
     bootstrap_truncation: bool
     window: int
     target_update: str = "with_actor"   # "with_actor" | "every_update"
@@ -184,7 +184,7 @@ class Agent:
 
     def actor_loss(self, actor_params, critic_params, batch: Transitions,
                    demos: Demonstrations | None, hp: Hyperparams):
-        """``-mean Q_1`` (Algorithm 1); ``paper``: ``λ_bc·L_BC - (1-λ_bc)·mean Q_1``; ``td3bc``:
+        """``-mean Q_1`` (Algorithm 1); ``weighted``: ``λ_bc·L_BC - (1-λ_bc)·mean Q_1``; ``td3bc``:
         ``L_BC - α·mean Q_1 / mean|Q_1|`` (Fujimoto & Gu 2021, normaliser fixed); ``qfilter``: ``td3bc``
         with L_BC kept only where ``Q_1(s_j, a*_j) > Q_1(s_j, π(s_j))`` (Nair et al. 2018)."""
         action = self.act(actor_params, batch.obs_window)
@@ -197,7 +197,7 @@ class Agent:
         if self.bc_regularisation == "qfilter":
             errors = q_filter(self, actor_params, critic_params, demos, demo_action) * errors
         bc = jnp.mean(errors)
-        if self.bc_regularisation == "paper":
+        if self.bc_regularisation == "weighted":
             return hp.bc_weight * bc - (1.0 - hp.bc_weight) * jnp.mean(q)
         scale = hp.td3bc_alpha / jax.lax.stop_gradient(jnp.mean(jnp.abs(q)) + 1e-6)
         return bc - scale * jnp.mean(q)
