@@ -27,20 +27,32 @@ def _number(value: Any) -> bool:
 class QuadrotorConfig:
     """Everything that defines one quadrotor tracking task; validated, static under ``jit``.
 
-    The vehicle fields are the nominal values the controllers are given; each ``*_spread`` s ∈ [0, 1)
-    draws the episode's vehicle as ``nominal·(1 + U[-s, s])`` (axes and motors apart). The force is
-    ``external_force`` plus an Ornstein–Uhlenbeck force per axis, ``d' = ρ d + σ √(1 - ρ²) ε`` with
-    ``ρ = exp(-dt / force_noise_correlation_time)``, σ ``force_noise_std``, from a stationary draw.
-    ``initial_state``: ``"reference"`` (on it, with the attitude and rates its acceleration and jerk
-    need), ``"rest"`` (hovering at its start: the transient where saturation and motor lag matter) or
-    ``"random"`` (``"reference"`` perturbed within the ``initial_*_range`` half-widths). Cost::
-
-        position_weight·|e_p|² + velocity_weight·|e_v|² + attitude_weight·(1 - b₃·b̂₃,ref)
-        + yaw_weight·(1 - cos ψ) + action_rate_weight·|u_t - u_{t-1}|²
-
-    on the post-step state (``b̂₃,ref`` the thrust direction the reference needs), plus
-    ``termination_penalty`` when ``|e_p| > max_position_error`` or z < ``ground_height``.
-    ``integral_observation`` appends ``dt·Σ_{s<t} e_p(s)``, the integral Lee's controller keeps.
+    Attributes (each entry is also the help of its command-line flag):
+      dt: policy step, s (default 0.01: 100 Hz).
+      substeps: RK4 steps per policy step (``docs/quadrotor.md`` measures the error).
+      episode_steps: N, steps per episode (a time limit; default 1000: 10 s).
+      trajectory: family name (``hover``, ``circle``, ``helix``, ``figure8``).
+      trajectory_params: overrides of that family's parameters.
+      reference_distribution: ``"none"`` (the reference above) or ``"train"`` (drawn per reset).
+      training_families: the families ``"train"`` draws from, uniformly (default: all four).
+      preview_steps: look-ahead times of the observation's reference offsets, in steps (≥ 1).
+      mass … gravity: the nominal vehicle the controllers are given (kg, kg m², m, N, m, s, m/s²).
+      mass_spread … motor_time_constant_spread: s ∈ [0, 1); each episode's vehicle is
+        ``nominal·(1 + U[-s, s])``, axes and motors drawn apart.
+      external_force: constant world-frame force ``(x, y, z)``, N.
+      force_noise_std: stationary std σ of an Ornstein–Uhlenbeck force per axis (0: off),
+        ``d' = ρ d + σ √(1 - ρ²) ε``, ``ρ = exp(-dt / force_noise_correlation_time)``.
+      force_noise_correlation_time: s, ≥ 0 (0: white noise).
+      initial_state: ``"reference"`` (on it, with the attitude and rates its acceleration and jerk
+        need), ``"rest"`` (hovering at its start) or ``"random"`` (``"reference"`` perturbed).
+      initial_position_range … initial_rate_range: the ``"random"`` half-widths (m, m/s, rad, rad/s).
+      position_weight … action_rate_weight: weights of the cost ``|e_p|²``, ``|e_v|²``,
+        ``1 - b₃·b̂₃,ref``, ``1 - cos ψ``, ``|u_t - u_{t-1}|²`` after the step (``reward = -cost``).
+      termination_penalty: subtracted from the reward of a terminating step.
+      max_position_error: the episode terminates when ``|e_p|`` exceeds it (m).
+      ground_height: ... or when the vehicle's z falls below it (m).
+      privileged_observation: append the critic's extras (``PRIVILEGED_LAYOUT``); actors skip them.
+      integral_observation: append ``dt·Σ_{s<t} e_p(s)`` (m s), the integral Lee's controller keeps.
     """
 
     dt: float = 0.01

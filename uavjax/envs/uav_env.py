@@ -50,11 +50,24 @@ def compute_once(x: jax.Array) -> jax.Array:
 class EnvConfig:
     """Everything that defines one tracking task (docs/task.md §2, §5), validated at construction.
 
-    ``reward_scale`` is λ in ``r_t = -λ · mean_i |p_{t+1,i} - p_ref,i|``; ``action_noise_std`` σ of the
-    Gaussian added to the action before the clip; ``initial_state="random_offset"`` draws position and
-    velocity uniformly within ``±initial_position_range`` m, ``±initial_velocity_range`` m/s per axis;
-    ``reference_distribution="train"`` (with ``trajectory="mixture"``) draws the reference per reset.
-    The disturbance fields are off by default (:mod:`uavjax.envs.disturbances`).
+    Attributes (each entry is also the help of its command-line flag):
+      dt: step length, s (paper 0.1; Experiment 4: 0.05).
+      episode_steps: N, steps per episode (a time limit; paper 200).
+      trajectory: a registered reference family (``uavjax.envs.references.REFERENCES``).
+      trajectory_params: overrides of that family's parameters.
+      reward_scale: λ in ``r_t = -λ · mean_i |p_{t+1,i} - p_ref,i|``.
+      action_noise_std: σ of the Gaussian added per step and element to the action before the ±5 clip.
+      integrator: ``"explicit"`` (the paper's equations) or ``"semi_implicit"`` (docs/task.md §1).
+      initial_state: ``"rest"`` or ``"random_offset"`` (position and velocity uniform in a box).
+      initial_position_range, initial_velocity_range: half-widths of that box, m and m/s per axis.
+      reference_distribution: ``"none"`` or ``"train"`` (each reset draws the reference; needs
+        ``trajectory="mixture"``).
+      observation_noise_std: std of the Gaussian on the observation (one or 15); state, reward exact.
+      wind_acceleration: constant external acceleration ``(x, y, z)``, m/s², after the ±5 clip.
+      wind_gust_amplitude, wind_gust_frequency: gusts ``Σ_k A_k sin(2π f_k t + φ_ik)`` per linear axis
+        (m/s², Hz; phases drawn per episode).
+      action_delay_steps: n; the executed action is the one commanded n steps earlier (zeros before).
+      action_gain, action_gain_range: executed = ``g ⊙`` commanded, ``g = g₀ + U[-r, r]`` per episode.
     """
 
     dt: float = 0.1
