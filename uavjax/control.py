@@ -9,10 +9,9 @@ PD + feedforward on that trajectory, one step ahead (the action at t can no long
     s = sign(x) · min(kp/kd · |x|, G(|x|)),   G(d) = -λ·A·dt + sqrt((λ·A·dt)² + 2·A·d)
     a = clip(f_t + kd · (s - (v_t - w_t)), ±5)
 
-Linear-regime poles: roots of ``z² - (2 - kp·dt² - kd·dt)·z + (1 - kd·dt)``; ``G``, the speed from which
-braking at ``A`` stops within ``d``, keeps deadbeat gains from overshooting at the ±5 clip. Attitude: the
-same law to 0. ``"oracle"`` evaluates the analytic reference; ``"observation"`` extrapolates the seen
-target, ``r̂_{t+k} = r_t + k·∇ + k(k+1)/2·∇²``.
+Linear-regime poles: roots of ``z² - (2 - kp·dt² - kd·dt)·z + (1 - kd·dt)``; ``G`` (the speed from which
+braking at ``A`` stops within ``d``) keeps deadbeat gains from overshooting at the clip. ``"observation"``
+mode extrapolates the seen target, ``r̂_{t+k} = r_t + k·∇ + k(k+1)/2·∇²``; attitude: the same law to 0.
 """
 from __future__ import annotations
 

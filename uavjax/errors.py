@@ -3,8 +3,7 @@ from __future__ import annotations
 
 
 class ConfigError(ValueError):
-    """A configuration field has a value outside what is allowed; the message names the field, the
-    value and what is allowed (``TrainConfig.batch_size = 300 is invalid: allowed <= ...``)."""
+    """A config field has a disallowed value; the message names field, value and what is allowed."""
 
 
 class UsageError(ValueError):

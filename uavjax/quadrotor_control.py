@@ -9,9 +9,8 @@ with its integrals (sums of ``e·dt``), on the observation's errors and the *nom
     M   = -k_R ⊙ e_R - k_ω ⊙ (ω - ω_r) - k_iR ⊙ ∫e_R + ω × J ω
     f   = clip(A⁻¹ [T, M], 0, f_max),   u = 2 f / f_max - 1
 
-It ignores the motor lag and clips saturated motors separately: the weaknesses a learned policy can
-exploit on agile references. ``"oracle"`` mode evaluates the reference's ``a``, ``j`` at ``step·dt``;
-``"observation"`` fits them to the preview offsets, ``Δ(τ) ≈ v τ + a τ²/2 + j τ³/6 + s τ⁴/24``.
+It ignores the motor lag and clips saturated motors apart, weaknesses a learned policy can exploit;
+``"observation"`` mode fits ``a``, ``j`` to the preview offsets (``Δ(τ) ≈ v τ + a τ²/2 + j τ³/6 + …``).
 """
 from __future__ import annotations
 

@@ -1,9 +1,8 @@
 """The quadrotor tracking task as a brax ``Env``: ``make_env("quadrotor")`` (docs/quadrotor.md).
 
-Action (4,): normalised motor commands ``u ∈ [-1, 1]`` (clipped), ``f_cmd,i = (u_i + 1)/2 · f_max,i`` of
-the vehicle's own f_max: motor commands, not thrust and body rates, because the motor lag and
-saturation they act on are where a tracking controller can beat Lee's. Observation at step t
-(:func:`observation_layout`; 34 numbers with four previews):
+Action (4,): motor commands ``u ∈ [-1, 1]``, ``f_cmd,i = (u_i + 1)/2 · f_max,i`` (not thrust and body
+rates: the motor lag and saturation they act on are where a controller can beat Lee's). Observation
+(:func:`observation_layout`):
 
 ====================  ====  =================================================================
 position_error        3     ``p_t - p_ref(t·dt)``, world frame, m

@@ -33,8 +33,7 @@ def circle(t, radius, rate, phase, center_x, center_y, height):
 @register_reference("helix", radius=2.0, rate=0.5, climb=0.2, phase=0.0, center_x=0.0,
                     center_y=0.0, height=0.0)
 def helix(t, radius, rate, climb, phase, center_x, center_y, height):
-    """Helix ``(cx + R cos(ωt + φ), cy + R sin(ωt + φ), h + c t)``: speed ``sqrt(R²ω² + c²)``; the
-    paper's spiral is ``R = 3, ω = 0.3, c = 0.3, φ = 0``, centre 0."""
+    """Helix ``(cx + R cos(ωt + φ), cy + R sin(ωt + φ), h + c t)``; the paper's spiral: R 3, ω 0.3, c 0.3."""
     return _helix(t, radius, rate, climb, phase, center_x, center_y, height)
 
 

@@ -29,8 +29,7 @@ class Text:
 
 @dataclasses.dataclass(frozen=True)
 class Table:
-    """A caption and a table of one experiment: ``stat=None`` is the Table 2/3 layout (MAE and RMSE
-    per axis), ``"mae"``/``"rmse"`` the Tables 4–7 layout (Experiment 2 beside Experiment 3)."""
+    """A caption and a table: ``stat=None`` the Table 2/3 layout, ``"mae"``/``"rmse"`` Tables 4–7's."""
 
     caption: str
     experiment: str
