@@ -246,7 +246,7 @@ def noise_levels(execution_noise_std: float | Sequence[float]) -> tuple[float, .
 
 
 def noise_record(execution_noise_std: float | Sequence[float]) -> float | list[float]:
-    """``execution_noise_std`` as :func:`build` stores it: one level as a number (as always), several a list."""
+    """``execution_noise_std`` as :func:`build` stores it: one level a number (as always), several a list."""
     levels = noise_levels(execution_noise_std)
     return levels[0] if len(levels) == 1 else list(levels)
 

@@ -68,7 +68,7 @@ def _compare(got: dict, want: dict) -> str | None:
 
 def save_policy(path: str | os.PathLike, trainer_config: TrainConfig, actor_params: Any,
                 metadata: dict | None = None) -> Path:
-    """Write one seed's ``actor_params`` to ``path`` (``policy.json`` last: a cut save never looks complete)."""
+    """Write one seed's ``actor_params`` to ``path`` (``policy.json`` last: a cut save looks incomplete)."""
     if not isinstance(trainer_config, TrainConfig):
         raise TypeError(f"trainer_config must be a TrainConfig, got {type(trainer_config).__name__}")
     agent = _agent(trainer_config)

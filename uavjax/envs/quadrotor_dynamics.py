@@ -296,7 +296,7 @@ def step_components(y, thrust_command, params: QuadParams, dt, substeps: int = 1
 
 def step(state: QuadState, thrust_command: jax.Array, params: QuadParams, dt: float,
          substeps: int = 1, external_force: jax.Array | None = None) -> QuadState:
-    """Advance by ``dt`` s: ``substeps`` RK4 steps, ``thrust_command`` (4,) N clipped to ``[0, f_max]``, held."""
+    """Advance by ``dt`` s: ``substeps`` RK4 steps, ``thrust_command`` (4,) N clipped to ``[0, f_max]``."""
     if not (isinstance(substeps, int) and substeps >= 1):
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
     force = (0.0, 0.0, 0.0) if external_force is None else tuple(

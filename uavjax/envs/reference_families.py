@@ -131,8 +131,7 @@ def random_smooth_bounds(amplitude, amplitude_z, max_rate):
 @register_reference("random_smooth", seed=0.0, amplitude=1.5, amplitude_z=0.5, min_rate=0.1,
                     max_rate=0.6, start_x=0.0, start_y=0.0, start_z=0.0)
 def random_smooth(t, seed, amplitude, amplitude_z, min_rate, max_rate, start_x, start_y, start_z):
-    """Per axis ``start_i + Σ_k A_ik (sin(ω_ik t + φ_ik) - sin φ_ik)``, ``K = 3`` terms drawn from
-    ``seed`` (:func:`random_smooth_coefficients`); ``|p_i - start_i| ≤ 2·A_i``."""
+    """Per axis ``start_i + Σ_k A_ik (sin(ω_ik t + φ_ik) - sin φ_ik)``, K = 3 terms drawn from ``seed``."""
     amplitudes, rates, phases = random_smooth_coefficients(seed, amplitude, amplitude_z,
                                                            min_rate, max_rate)
     s, c = sincos(rates * t[..., None, None] + phases)

@@ -114,7 +114,7 @@ def paper_conditions(train_env: EnvConfig, noise_std: float = 0.5, noise_seeds: 
 
 def condition(base: EnvConfig, overrides: Mapping[str, Any] | None = None, *, noise_seeds: int | None = None,
               tell_policy_dt: bool = True, name: str | None = None) -> Condition:
-    """The condition of training task ``base`` with ``overrides``, from rest (a new ``dt`` keeps the duration)."""
+    """Training task ``base`` with ``overrides``, from rest (another ``dt`` keeps the duration)."""
     base = base.evaluation_config()
     given = dict(overrides or {})
     if "trajectory" in given and given["trajectory"] != base.trajectory and "trajectory_params" not in given:
