@@ -9,9 +9,8 @@ Updates (Fujimoto et al. 2018; paper Algorithm 1)::
     L_Q = Σ_i mean (Q_i(s, a) - y)²,   L_π = -mean Q_1(s, π(s)) every policy_delay-th update
     θ' ← τ θ + (1 - τ) θ'
 
-DDPG: one critic, ``σ̃ = 0``, ``policy_delay = 1``. ``target_update="every_update"`` moves the target
-critics after every critic update; ``value_scale = c > 0`` makes the critics fit ``h(Q / c)``
-(:func:`squash`) with target ``h((r + γ c h⁻¹(min_i z'_i)) / c)``.
+DDPG: one critic, ``σ̃ = 0``, ``policy_delay = 1``. ``value_scale = c > 0`` makes the critics fit
+``h(Q / c)`` (:func:`squash`), target ``h((r + γ c h⁻¹(min_i z'_i)) / c)``.
 """
 from __future__ import annotations
 
