@@ -277,8 +277,7 @@ class Checkpointer:
     def restore(self, target: Any, *, config: TrainConfig, seeds: Sequence[int] | None = None,
                 step: int | None = None, expert_sha256: str | None = None,
                 grid: list | None = None) -> Checkpoint:
-        """Restore ``step`` (default: the latest) into the structure of ``target`` (numpy leaves);
-        ``config``, ``seeds``, ``expert_sha256`` and ``grid`` must match (:class:`ConfigMismatchError`)."""
+        """Restore ``step`` (default: the latest) into ``target``'s structure; the run must match."""
         ocp = self._ocp
         if step is None:
             step = self.latest_step

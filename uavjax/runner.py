@@ -1,10 +1,9 @@
 """The Python driver of a multi-seed training run: compile once, run chunk by chunk, checkpoint, resume.
 
-:func:`run_training` runs every seed of one :class:`~uavjax.config.TrainConfig` in one vmapped program
-(compiled ahead of time and cached), the state donated to each chunk. Between chunks
-(``jax.debug.callback`` is unreliable inside the program) it reports progress, stops on a non-finite
-value before that chunk is written and checkpoints; ``resume=True`` continues bit for bit. Each seed
-ends with ``out_dir/<name>/seed_<i>/``: ``policy/``, ``train_log.csv``, ``bc_loss.csv`` (BC agents) and
+:func:`run_training` runs every seed of one :class:`~uavjax.config.TrainConfig` in one cached, vmapped
+program, the state donated to each chunk. Between chunks (``jax.debug.callback`` is unreliable inside
+it) it reports progress, stops on a non-finite value before the chunk is written and checkpoints;
+``resume=True`` continues bit for bit. Each ``out_dir/<name>/seed_<i>/`` gets ``policy/``, the logs and
 ``metrics.json`` (docs/task.md §4 metrics of the loaded policy, deterministic, from rest).
 """
 from __future__ import annotations
