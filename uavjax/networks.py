@@ -122,9 +122,8 @@ class MLPActor(nn.Module):
 #     i = σ(W_ii x + W_hi h + b_hi)    f = σ(W_if x + W_hf h + b_hf)
 #     g = tanh(W_ig x + W_hg h + b_hg) o = σ(W_io x + W_ho h + b_ho)
 #     c' = f ⊙ c + i ⊙ g               h' = o ⊙ tanh(c')
-# Parameters are stored as ``nn.RNN(nn.OptimizedLSTMCell(H))`` stores them, so saved policies load
-# unchanged; the loop over the small static k is unrolled in Python with one fused 4-gate matmul per
-# frame, faster on CPU than nn.RNN's lax.scan (a loop of small kernels, and a second one backward).
+# Parameters are stored as ``nn.RNN(nn.OptimizedLSTMCell(H))`` stores them (saved policies load); the
+# small static k is unrolled with one fused 4-gate matmul per frame, faster on CPU than lax.scan.
 
 
 class _GateKernel(nn.Module):
@@ -218,8 +217,7 @@ class LSTMActor(nn.Module):
 
     def __call__(self, window: jax.Array) -> jax.Array:
         h = self.encode(window)
-        # The newest frame goes to the head directly as well: the LSTM then only has to carry what
-        # the newest frame does not say (the target's motion), which it learns much faster.
+        # The newest frame also goes to the head: the LSTM then only has to carry the target's motion.
         newest = input_features(window, self.dt, self.input_scale)[..., -1, :]
         pre = self.head(jnp.concatenate([h, newest], axis=-1))
         if self.init_damping:

@@ -1,6 +1,4 @@
-"""The paper's tracking task as a brax ``Env`` (docs/task.md §1–2).
-
-One instance is one vehicle (batch with ``jax.vmap`` or :class:`~uavjax.envs.wrappers.VectorEnv`); the
+"""The paper's tracking task as a brax ``Env`` (docs/task.md §1–2), one vehicle per instance; the
 frozen config is static for ``jit``, so changing it compiles a new program.
 """
 from __future__ import annotations
@@ -38,11 +36,8 @@ _check = checker("EnvConfig")
 
 
 def compute_once(x: jax.Array) -> jax.Array:
-    """``x`` itself (bit for bit where finite), computed into one buffer that all its consumers read.
-
-    XLA's CPU fusion otherwise re-derives cheap elementwise chains in every consumer kernel; it never
-    duplicates a division, and ``1 + 0·x`` is not folded under IEEE semantics. The gradient is 1.
-    """
+    """``x`` itself (bit for bit where finite) in one buffer that all consumers read: XLA's CPU fusion
+    re-derives cheap chains in each consumer but never a division, and ``1 + 0·x`` is not folded."""
     return x / (1 + 0 * x)
 
 
