@@ -86,9 +86,8 @@ def collect(env, init, apply, key: jax.Array, num_episodes: int,
 
 def relabel(env, expert: "Expert", student: "Expert", key: jax.Array, num_episodes: int,
             expert_share: float = 0.5, execution_noise_std: float = 0.0) -> tuple[ExpertDataset, np.ndarray]:
-    """DAgger episodes (Ross et al. 2011): the expert's action executed with probability ``expert_share``,
-    else the student's, every state labelled by the expert. Returns the dataset and ``[num_episodes]``
-    bool, True where the episode crashed (its later rows repeat the crash state)."""
+    """DAgger episodes (Ross et al. 2011): the expert acts with probability ``expert_share``, else the
+    student; every state is labelled by the expert. Also returns ``[num_episodes]`` bool: crashed."""
     bound = task_of(env.config).action_bound
     _, e_init, e_apply = expert
     _, s_init, s_apply = student

@@ -8,8 +8,7 @@ State ``x = (p, v, q, ω, f)``: world position (m) and velocity (m/s), unit quat
 
 X layout, motors clockwise from the front right (body x forward, y left; 1 and 3 spin CCW):
 ``Mx = a(-f₁ - f₂ + f₃ + f₄)``, ``My = a(-f₁ + f₂ + f₃ - f₄)``, ``Mz = κ(-f₁ + f₂ - f₃ + f₄)``
-(rotor gyroscopic and drag terms left out). RK4 holds the command and ``d`` over a call and
-renormalises the quaternion per substep; every function jits, vmaps and differentiates.
+(rotor gyroscopic and drag terms left out). RK4 holds the command and ``d`` over a call.
 """
 from __future__ import annotations
 
