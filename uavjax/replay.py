@@ -7,8 +7,8 @@ episode step index ``s`` of ``obs``: element ``j`` (0 = oldest) of ``obs_window`
     m_j = min(k - 1 - j, s, u),
 
 ``u`` the row's position from the oldest stored row: padded with the episode's first observation (or
-the oldest stored row once the ring overwrote it), never mixing episodes. Callers add every lockstep
-step in order, ``step`` restarting at 0 each episode.
+the oldest stored row once the ring overwrote it), never mixing episodes; ``next_obs_window`` is
+``obs_window[1:]`` plus ``next_obs``. Callers add every step in order, ``step`` restarting at 0.
 """
 from __future__ import annotations
 
