@@ -121,7 +121,7 @@ def _adopt_best_point(plan: Plan, alg: str, ranked):
     return dataclasses.replace(result, metrics=metrics), info
 
 
-def _expert_policies(plan: Plan, markers: dict[str, dict], which: str) -> list[tuple[str, int]]:
+def expert_policies(plan: Plan, markers: dict[str, dict], which: str) -> list[tuple[str, int]]:
     """The ``(algorithm, seed)`` policies collected for ``--expert trained``: ``best_one``, the single
     best of every source's seeds (cloning one policy: two policies' actions on the same states average
     into a clone worse than either, 0.050-0.066 from a TD3 and a TD3-LSTM at 0.043, docs/learning.md);
@@ -151,7 +151,7 @@ def expert_stage(plan: Plan, markers: dict[str, dict], resume: bool, stages: Sta
         controller = spec["spec"] in experts.CONTROLLER_EXPERTS
         sources = (["pd_controller(mode='observation')" if spec["spec"] == "pd" else spec["spec"]]
                    if controller else
-                   [f"{alg}/seed_{s}" for alg, s in _expert_policies(plan, markers, spec["policies"])])
+                   [f"{alg}/seed_{s}" for alg, s in expert_policies(plan, markers, spec["policies"])])
         policy_digests = {src: file_digest(plan.out / src / "policy" / "policy.json")
                           for src in sources if spec["spec"] == "trained"}
         wanted = {"sweep_source": spec["spec"], "sweep_sources": sources,

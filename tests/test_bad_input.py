@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import uavjax.programs as prog
 from uavjax import experts, runner
 from uavjax.checkpoint import Checkpointer, CheckpointWriteError, ConfigMismatchError
 from uavjax.config import ConfigError, TrainConfig
@@ -155,7 +156,7 @@ def no_training(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("reached training")
 
-    monkeypatch.setattr(runner._Programs, "compile", forbidden)
+    monkeypatch.setattr(prog.Programs, "compile", forbidden)
     monkeypatch.setattr(experts, "collect", forbidden)
 
 
@@ -359,12 +360,12 @@ def test_expert_of_the_wrong_shape_is_refused(tmp_path):
                                          r"got \(2, 10, 15\) and \(2, 9, 6\)"):
         experts.load(path)
     # A well-formed dataset of another task's sizes is refused by the run that would clone it.
-    from uavjax.runner import _prepare_expert
+    from uavjax.runner import prepare_expert
 
     other = experts.ExpertDataset(np.zeros((2, 10, 14), np.float32), np.zeros((2, 10, 6), np.float32))
     with pytest.raises(ValueError, match=r"observations of 14 and actions of 6 numbers; the paper task "
                                          r"of this config has 15 and 6"):
-        _prepare_expert(TrainConfig(algorithm="td3_bc"), other)
+        prepare_expert(TrainConfig(algorithm="td3_bc"), other)
 
 
 def test_expert_of_another_format_version_is_refused(tmp_path):
@@ -409,7 +410,7 @@ def test_policy_pointing_outside_its_directory_is_refused(tmp_path):
 
 
 def test_run_training_under_a_regular_file_is_refused_before_compiling(tmp_path, monkeypatch):
-    monkeypatch.setattr(runner._Programs, "compile", lambda self: pytest.fail("compiled"))
+    monkeypatch.setattr(prog.Programs, "compile", lambda self: pytest.fail("compiled"))
     (tmp_path / "file.txt").write_text("x")
     with pytest.raises(OutputError, match=r"cannot write to the output directory .*file\.txt/sub/td3_bc "
                                           r"\(NotADirectoryError"):

@@ -18,10 +18,10 @@ import json, sys
 import jax, numpy as np
 sys.path.insert(0, {tests!r})
 from tiny_run import CONFIG, SEEDS, tiny_expert
-from uavjax.runner import run_training, _program_entry
+from uavjax.runner import run_training, program_entry
 assert jax.local_device_count() == 2
 r = run_training(CONFIG, SEEDS, {out!r}, expert=tiny_expert(), progress=False)
-assert _program_entry(CONFIG, len(SEEDS), r.state.expert).num_devices == 2
+assert program_entry(CONFIG, len(SEEDS), r.state.expert).num_devices == 2
 leaves = [np.asarray(x).tolist() for x in jax.tree.leaves(r.state.agent.actor)]
 print(json.dumps({{"actor": leaves, "eval": r.logs["eval"]["position_mae"]}}))
 """

@@ -2,7 +2,7 @@
 message that names the quantity, the seed and the round, and leaves the last good checkpoint intact:
 listed, restorable, and byte for byte the state before the fault; a rerun resumes from it.
 
-Faults are injected between chunks through the runner's compiled programs (``_Programs.chunk`` and
+Faults are injected between chunks through the runner's compiled programs (``Programs.chunk`` and
 ``pretrain`` are wrapped for one test), so that every case reuses the one compiled program of the
 configuration that tests/test_runner.py compiles too:
 
@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import uavjax.programs as prog
 from uavjax import experts, runner
 from uavjax.checkpoint import Checkpointer, host_copy
 from uavjax.runner import NonFiniteError, run_training
@@ -43,7 +44,7 @@ def reference(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def programs(reference):
-    programs, cached = runner._programs(CONFIG, len(SEEDS), runner._prepare_expert(CONFIG, EXPERT))
+    programs, cached = prog.cached_programs(CONFIG, len(SEEDS), runner.prepare_expert(CONFIG, EXPERT))
     assert cached
     return programs
 

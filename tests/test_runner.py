@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import uavjax.programs as prog
 from uavjax import experts
 from uavjax.checkpoint import Checkpointer, ConfigMismatchError
 from uavjax.config import ConfigError, TrainConfig
@@ -226,14 +227,12 @@ def test_nonfinite_values_stop_the_run_and_keep_the_last_good_checkpoint(full, t
 
 
 def test_rerun_of_a_finished_run_rewrites_outputs_without_compiling(full, monkeypatch):
-    from uavjax import runner
-
     reference, _ = full
-    monkeypatch.setattr(runner, "_CACHE", {})  # as in a fresh process
+    monkeypatch.setattr(prog, "PROGRAM_CACHE", {})  # as in a fresh process
     policy_bytes = (reference.seed_dirs[1] / "policy" / "actor.msgpack").read_bytes()
     again = run_training(CONFIG, SEEDS, reference.run_dir.parent, expert=EXPERT, progress=False)
     assert again.complete and again.resumed_from == CONFIG.num_chunks and again.compile_seconds == 0.0
-    assert all(p.chunk is None for p in runner._CACHE.values())
+    assert all(p.chunk is None for p in prog.PROGRAM_CACHE.values())
     assert leaves_equal(again.state, reference.state)
     assert (again.seed_dirs[1] / "policy" / "actor.msgpack").read_bytes() == policy_bytes
     assert again.metrics[1]["evaluation"] == reference.metrics[1]["evaluation"]
@@ -245,9 +244,9 @@ def test_state_buffers_are_donated(full):
     from uavjax import runner
     from uavjax.checkpoint import host_copy
 
-    programs, cached = runner._programs(CONFIG, len(SEEDS), runner._prepare_expert(CONFIG, EXPERT))
+    programs, cached = prog.cached_programs(CONFIG, len(SEEDS), runner.prepare_expert(CONFIG, EXPERT))
     assert cached
-    state, _ = programs.pretrain(programs.init(runner.seed_keys(SEEDS), runner._prepare_expert(CONFIG, EXPERT)))
+    state, _ = programs.pretrain(programs.init(runner.seed_keys(SEEDS), runner.prepare_expert(CONFIG, EXPERT)))
     jax.tree.map(host_copy, state)
     replay_obs = state.replay.obs
     new_state, _ = programs.chunk(state, jnp.int32(0))

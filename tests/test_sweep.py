@@ -272,7 +272,7 @@ def test_studies_run_after_the_paper_and_become_report_sections(sweep_dir, tmp_p
 
 
 def test_evaluate_cli_any_condition(sweep_dir):
-    proc = _run(["experiments.evaluate", "--run", str(sweep_dir), "--dt", "0.05", "--action-noise-std",
+    proc = _run(["experiments.evaluate", "--run", str(sweep_dir), "--env.dt", "0.05", "--env.action-noise-std",
                  "0.5", "--noise-seeds", "2", "--algorithms", "td3", "--no-figures"])
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     out = sweep_dir / "eval" / "spiral_dt0.05_noise0.5"
@@ -288,7 +288,7 @@ def test_evaluate_cli_any_condition(sweep_dir):
 def test_evaluate_cli_bad_arguments(sweep_dir, tmp_path, capsys):
     from experiments import evaluate
 
-    assert evaluate.main(["--run", str(sweep_dir), "--action-noise-std", "0.5", "--noise-seeds", "0"]) == 2
+    assert evaluate.main(["--run", str(sweep_dir), "--env.action-noise-std", "0.5", "--noise-seeds", "0"]) == 2
     assert "--noise-seeds" in capsys.readouterr().err
     assert evaluate.main(["--run", str(tmp_path)]) == 2
     assert "no trained policies" in capsys.readouterr().err
@@ -378,13 +378,13 @@ def test_cli_help_and_bad_arguments(capsys):
     with pytest.raises(SystemExit) as e:
         sweep.main(["--help"])
     out = capsys.readouterr().out
-    assert e.value.code == 0 and "--preset" in out and "--train.batch-size" in out and "--env.dt" in out
+    assert e.value.code == 0 and "--preset" in out and "--batch-size" in out and "--env.dt" in out
     assert sweep.main(["--preset", "smoke", "--seeds", "0", "--out", "/nonexistent/x"]) == 2
     assert "--seeds" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         evaluate.main(["--help"])
     out = capsys.readouterr().out
-    assert e.value.code == 0 and "--action-noise-std" in out and "--trajectory" in out
+    assert e.value.code == 0 and "--env.action-noise-std" in out and "--env.trajectory" in out
 
 
 def test_trained_expert_policies_best_one_best_all():
@@ -392,17 +392,17 @@ def test_trained_expert_policies_best_one_best_all():
     each, or every seed, by training-task position MAE."""
     from experiments.sweep import Options
     from experiments.sweep_plan import make_plan
-    from experiments.sweep_stages import _expert_policies
+    from experiments.sweep_stages import expert_policies
 
     plan = make_plan(Options(preset="quick", expert="trained"))
     assert plan.expert["policies"] == "best_one" and plan.seeds == (0, 1, 2, 3)
     markers = {"td3": {"train_task_position_mae": [0.044, 0.043, 0.047, 0.0427]},
                "td3_lstm": {"train_task_position_mae": [0.051, 0.049, 0.054, 0.073]}}
-    assert _expert_policies(plan, markers, "best_one") == [("td3", 3)]
-    assert _expert_policies(plan, markers, "best") == [("td3", 3), ("td3_lstm", 1)]
-    assert len(_expert_policies(plan, markers, "all")) == 8
+    assert expert_policies(plan, markers, "best_one") == [("td3", 3)]
+    assert expert_policies(plan, markers, "best") == [("td3", 3), ("td3_lstm", 1)]
+    assert len(expert_policies(plan, markers, "all")) == 8
     markers["td3_lstm"]["train_task_position_mae"][2] = 0.041
-    assert _expert_policies(plan, markers, "best_one") == [("td3_lstm", 2)]
+    assert expert_policies(plan, markers, "best_one") == [("td3_lstm", 2)]
 
 
 def test_sweep_grid_trains_every_point_and_reports_the_best(tmp_path):

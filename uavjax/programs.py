@@ -28,7 +28,7 @@ def seed_sharding(num_seeds: int) -> jax.sharding.NamedSharding | None:
 
 
 @dataclasses.dataclass
-class _Programs:
+class Programs:
     """The compiled programs of one (config, number of seeds, expert shapes); compiled on first need."""
 
     trainer: Any
@@ -103,30 +103,30 @@ class _Programs:
         return self.compile_seconds
 
 
-_CACHE: dict[tuple, _Programs] = {}
+PROGRAM_CACHE: dict[tuple, Programs] = {}
 
 
 def clear_cache() -> None:
     """Forget the compiled programs of this process."""
-    _CACHE.clear()
+    PROGRAM_CACHE.clear()
 
 
 def _abstract(tree):
     return jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype), tree)
 
 
-def _programs(config: TrainConfig, num_seeds: int, expert: ExpertDataset) -> tuple[_Programs, bool]:
+def cached_programs(config: TrainConfig, num_seeds: int, expert: ExpertDataset) -> tuple[Programs, bool]:
     """The (cached) programs of this run, compiled; the flag says whether they were compiled before."""
-    programs = _program_entry(config, num_seeds, expert)
+    programs = program_entry(config, num_seeds, expert)
     return programs, programs.compile() == 0.0
 
 
-def _program_entry(config: TrainConfig, num_seeds: int, expert: ExpertDataset) -> _Programs:
+def program_entry(config: TrainConfig, num_seeds: int, expert: ExpertDataset) -> Programs:
     key = (json.dumps(to_jsonable(config.to_dict()), sort_keys=True), num_seeds,
            tuple(expert.observations.shape), tuple(expert.actions.shape))
-    if key not in _CACHE:
-        _CACHE[key] = _Programs(trainer=make_train(config), num_seeds=num_seeds,
+    if key not in PROGRAM_CACHE:
+        PROGRAM_CACHE[key] = Programs(trainer=make_train(config), num_seeds=num_seeds,
                                 expert_shape=_abstract(expert))
-    return _CACHE[key]
+    return PROGRAM_CACHE[key]
 
 

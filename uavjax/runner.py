@@ -31,7 +31,7 @@ from uavjax.io import atomic_text, atomic_write, to_jsonable
 from uavjax.nonfinite import NonFiniteError, check_finite, has_nonfinite
 from uavjax.policy import load_policy, save_policy
 from uavjax.processes import ProcessShare
-from uavjax.programs import _CACHE, _Programs, _abstract, _program_entry, _programs, clear_cache  # noqa: F401
+from uavjax.programs import Programs, clear_cache, program_entry
 from uavjax.run_dir import (OutputError, check_output_dir, check_run_dir, checkpoint_dir, normalise_seeds,
                             prepare_run_dir, process_seeds)
 from uavjax.run_logs import (EVAL_FIELDS, append, complete_logs, empty_logs, write_bc_loss_csv,
@@ -77,7 +77,7 @@ def seed_keys(seeds: Sequence[int]) -> jax.Array:
     return jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds, jnp.int32))
 
 
-def _prepare_expert(config: TrainConfig, expert) -> ExpertDataset:
+def prepare_expert(config: TrainConfig, expert) -> ExpertDataset:
     task = task_of(config.env)
     sizes = (task.observation_size(config.env), task.action_size)
     if not config.uses_bc:
@@ -103,7 +103,7 @@ def _prepare_expert(config: TrainConfig, expert) -> ExpertDataset:
                          actions=jnp.asarray(expert.actions, jnp.float32), metadata={})
 
 
-def _policy_evaluator(programs: _Programs, policy):
+def _policy_evaluator(programs: Programs, policy):
     """One jitted deterministic evaluation for every policy of this config (parameters as input)."""
     if programs.evaluate_policy is None:
         env = programs.trainer.eval_env
@@ -154,7 +154,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
     grid = as_grid(grid)
     run_hp = None if grid is None else grid.run_hyperparams(config, len(seeds))  # validates the points
     grid_json = None if grid is None else grid.to_json()
-    expert = _prepare_expert(config, expert)
+    expert = prepare_expert(config, expert)
     expert_sha = expert_digest(expert) if config.uses_bc else None
     run_dir = check_output_dir(Path(out_dir) / (name or config.algorithm))
     ckpt_dir = checkpoint_dir(run_dir, process)
@@ -170,7 +170,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
         except OSError as e:
             raise OutputError(f"writing {run_dir / CONFIG_FILE} failed ({type(e).__name__}: {e}); "
                               "nothing was trained") from None
-        programs = _program_entry(config, S, expert)
+        programs = program_entry(config, S, expert)
         # Find the checkpoint to resume from first: a config mismatch fails before any compile.
         restored = None
         if resume and ckpt.steps:
@@ -321,7 +321,7 @@ def _evaluation_task(config: TrainConfig) -> dict:
             "trajectory_params": dict(env.trajectory_params)}
 
 
-def _write_outputs(result: TrainingResult, programs: _Programs, expert_sha: str | None) -> None:
+def _write_outputs(result: TrainingResult, programs: Programs, expert_sha: str | None) -> None:
     logs = result.logs
     actor = jax.tree.map(host_copy, result.state.agent.actor)
     points = [None] * len(result.seeds) if result.grid is None else [
