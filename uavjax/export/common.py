@@ -9,14 +9,13 @@ inside the step.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 
-from uavjax.io import json_digest, write_json
+from uavjax.io import json_digest
 
 SIDECAR_VERSION = 1
 OBSERVATION = "observation"
@@ -35,14 +34,6 @@ def actor_observation_size(policy) -> int:
 def has_carry(policy) -> bool:
     """Whether the step takes and returns a carry (window ``k > 1``)."""
     return policy.window > 1
-
-
-def input_names(policy) -> tuple[str, ...]:
-    return (OBSERVATION, CARRY_IN) if has_carry(policy) else (OBSERVATION,)
-
-
-def output_names(policy) -> tuple[str, ...]:
-    return (ACTION, CARRY_OUT) if has_carry(policy) else (ACTION,)
 
 
 def step_function(policy) -> Callable:
@@ -163,11 +154,3 @@ def sidecar_path(out: Path) -> Path:
     """``<out>.json`` beside the exported file."""
     out = Path(out)
     return out.with_name(out.name + ".json")
-
-
-def write_sidecar(policy, fmt: str, out: Path, files: list[str] | None = None) -> Path:
-    return write_json(sidecar_path(out), metadata(policy, fmt, files))
-
-
-def read_sidecar(out: Path) -> dict:
-    return json.loads(sidecar_path(out).read_text())

@@ -56,6 +56,15 @@ class _Graph:
     def slice(self, x: str, start: int, stop: int, axis: int) -> str:
         return self.op("Slice", x, self.const([start]), self.const([stop]), self.const([axis]))
 
+    def split(self, x: str, parts: int, size: int) -> list[str]:
+        """``parts`` pieces of ``size`` along axis 1."""
+        from onnx import helper
+
+        outs = [self._name("split_") for _ in range(parts)]
+        self.nodes.append(helper.make_node("Split", [x, self.const([size] * parts, "split")], outs,
+                                           name=f"Split_{outs[0]}", axis=1))
+        return outs
+
     def frame(self, x: str, t: int) -> str:
         """``x[:, t]`` of a ``[batch, k, d]`` tensor."""
         return self.op("Gather", x, self.const(np.int64(t), "t"), axis=1)
@@ -107,27 +116,19 @@ def _lstm_last_hidden(g: _Graph, x: str, k: int, cell: dict) -> str:
     w_h = np.concatenate([np.asarray(cell[f"h{q}"]["kernel"]) for q in "ifgo"], -1)
     b = np.concatenate([np.asarray(cell[f"h{q}"]["bias"]) for q in "ifgo"], -1)
     hidden = w_h.shape[0]
-    w_x, b, split = g.const(w_x, "w_x"), g.const(b, "b"), g.const([hidden] * 4)
+    w_x, b = g.const(w_x, "w_x"), g.const(b, "b")
     w_h = g.const(w_h, "w_h") if k > 1 else None  # the first step starts from h = 0
     h = c = None
     for t in range(k):
         z = g.op("Gemm", g.frame(x, t), w_x, b)
         if h is not None:
             z = g.op("Add", z, g.op("MatMul", h, w_h))
-        gates = [g._name(f"gate_{q}_") for q in "ifgo"]
-        g.nodes.append(_split(z, split, gates))
-        i, f, cand, o = (g.op("Sigmoid", gates[0]), g.op("Sigmoid", gates[1]), g.op("Tanh", gates[2]),
-                         g.op("Sigmoid", gates[3]))
+        i, f, cand, o = g.split(z, 4, hidden)
+        i, f, cand, o = g.op("Sigmoid", i), g.op("Sigmoid", f), g.op("Tanh", cand), g.op("Sigmoid", o)
         ig = g.op("Mul", i, cand)
         c = ig if c is None else g.op("Add", g.op("Mul", f, c), ig)
         h = g.op("Mul", o, g.op("Tanh", c))
     return h
-
-
-def _split(z: str, split: str, outputs: list[str]):
-    from onnx import helper
-
-    return helper.make_node("Split", [z, split], outputs, name=f"Split_{outputs[0]}", axis=1)
 
 
 def _velocity_feedback(g: _Graph, pre: str, newest: str, kernel: np.ndarray, action_size: int) -> str:
