@@ -9,6 +9,7 @@ synchronous and leave no numpy view on device buffers (that would turn the next 
 """
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import dataclasses
 import json
@@ -132,15 +133,45 @@ def _leaf_table(tree) -> tuple[list[str], list[Any], Any]:
 
 
 @contextlib.contextmanager
-def _quiet_orbax():
-    """Silence orbax's absl INFO/WARNING logs of every save and restore while orbax runs."""
+def _quiet_orbax(level: int = _logging.ERROR):
+    """Silence orbax's absl logs below ``level`` while orbax runs (default: its INFO/WARNING logs of
+    every save and restore)."""
     logger = _logging.getLogger("absl")
-    level = logger.level
-    logger.setLevel(_logging.ERROR)
+    before = logger.level
+    logger.setLevel(level)
     try:
         yield
     finally:
-        logger.setLevel(level)
+        logger.setLevel(before)
+
+
+class _AbandonableLoop(asyncio.SelectorEventLoop):
+    """An event loop that drops the callbacks scheduled on it once it is closed."""
+
+    def call_soon_threadsafe(self, callback, *args, context=None):
+        if self.is_closed():
+            # tensorstore completes the writes of a failed save after orbax closed their loop
+            return None
+        return super().call_soon_threadsafe(callback, *args, context=context)
+
+
+class _AbandonableLoopPolicy(asyncio.DefaultEventLoopPolicy):
+    _loop_factory = _AbandonableLoop
+
+
+@contextlib.contextmanager
+def _failing_quietly():
+    """While orbax saves: a failed save is only the exception it raises (reported by
+    :class:`CheckpointWriteError`), without orbax's ERROR log and traceback of the failed writer
+    thread, or a "RuntimeError: Event loop is closed" traceback per array write still in flight
+    (each lands on a loop orbax has closed; its loops here are :class:`_AbandonableLoop`)."""
+    policy = asyncio.get_event_loop_policy()
+    asyncio.set_event_loop_policy(_AbandonableLoopPolicy())
+    try:
+        with _quiet_orbax(_logging.CRITICAL):
+            yield
+    finally:
+        asyncio.set_event_loop_policy(policy)
 
 
 class Checkpointer:
@@ -226,33 +257,33 @@ class Checkpointer:
         """Write the arrays ``flat`` and the metadata ``meta`` as step ``step`` (one orbax save)."""
         ocp = self._ocp
         threads_before = set(threading.enumerate())
-        try:
-            with _quiet_orbax():
+        with _failing_quietly():
+            try:
                 self._manager.reload()
                 if step in self._manager.all_steps():
                     self._manager.delete(step)
                 self._manager.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(flat),
                                                                  meta=ocp.args.JsonSave(meta)), force=True)
                 self._manager.wait_until_finished()
-        except Exception as e:  # noqa: BLE001 - ENOSPC, EACCES, EIO, … all mean "not written"
-            # Free the never-listed temporary directory once orbax's background writes have ended
-            # (they would recreate parts of it); the next Checkpointer removes any leftover.
-            with contextlib.suppress(Exception), _quiet_orbax():
-                self._manager.wait_until_finished()
-            for thread in set(threading.enumerate()) - threads_before:
-                if thread is not threading.current_thread():
-                    thread.join(timeout=30)
-            _remove_unfinished(self.directory, step)
-            try:
-                complete = self.steps
-            except Exception:  # noqa: BLE001
-                complete = []
-            kept = complete[-1] if complete else None
-            where = (f"the latest complete checkpoint, step {kept}, is intact: rerun to resume from it"
-                     if kept is not None else "no complete checkpoint exists yet")
-            raise CheckpointWriteError(
-                f"writing checkpoint step {step} to {self.directory} failed ({type(e).__name__}: "
-                f"{_short(e)}); {where}", step=int(step), kept=kept) from e
+            except Exception as e:  # noqa: BLE001 - ENOSPC, EACCES, EIO, … all mean "not written"
+                # Free the never-listed temporary directory once orbax's background writes have
+                # ended (they would recreate parts of it); the next Checkpointer removes any leftover.
+                with contextlib.suppress(Exception):
+                    self._manager.wait_until_finished()
+                for thread in set(threading.enumerate()) - threads_before:
+                    if thread is not threading.current_thread():
+                        thread.join(timeout=30)
+                _remove_unfinished(self.directory, step)
+                try:
+                    complete = self.steps
+                except Exception:  # noqa: BLE001
+                    complete = []
+                kept = complete[-1] if complete else None
+                where = (f"the latest complete checkpoint, step {kept}, is intact: rerun to resume from it"
+                         if kept is not None else "no complete checkpoint exists yet")
+                raise CheckpointWriteError(
+                    f"writing checkpoint step {step} to {self.directory} failed ({type(e).__name__}: "
+                    f"{_short(e)}); {where}", step=int(step), kept=kept) from e
         return self.step_path(step)
 
     def read_meta(self, step: int) -> dict:
