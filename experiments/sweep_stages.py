@@ -65,6 +65,7 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
     if plan.grid is not None:
         what += f", every point of a {len(plan.grid)}-point grid"
     stages.start(what)
+    stages.info(f"config: {plan.out / alg / 'config.toml'}")
     t = time.perf_counter()
     kwargs = dict(expert=expert, resume=resume, progress=progress, overwrite=not resume, name=alg,
                   checkpoint_every=None, checkpoint_interval=CHECKPOINT_SECONDS)
