@@ -30,7 +30,7 @@ _TARGET_PART = slice(FRAME_FEATURE_LAYOUT["target_position"].start, FRAME_FEATUR
 
 # Typical magnitudes (m, m/s, rad, rad/s, m, m/s): unit-scale inputs for a tanh actor started near
 # zero. NumPy, so that importing the module does not start jax's backends (processes.join_cluster).
-_SCALE = np.array([1.0] * 3 + [1.0] * 3 + [1.0] * 3 + [5.0] * 3 + [3.0] * 3 + [1.0] * 3, np.float32)
+FRAME_FEATURE_SCALE = np.array([1.0] * 3 + [1.0] * 3 + [1.0] * 3 + [5.0] * 3 + [3.0] * 3 + [1.0] * 3, np.float32)
 
 
 def input_features(window: jax.Array, dt: float, input_scale: tuple[float, ...] | None) -> jax.Array:
@@ -51,7 +51,7 @@ def frame_features(window: jax.Array, dt: float) -> jax.Array:
     p, rest, target = window[..., _OBS["position"]], window[..., _VEHICLE], window[..., _OBS["target_position"]]
     previous = jnp.concatenate([target[..., :1, :], target[..., :-1, :]], axis=-2)
     features = jnp.concatenate([p - target, rest, target, (target - previous) / dt], axis=-1)
-    return features / _SCALE
+    return features / FRAME_FEATURE_SCALE
 
 
 class MLP(nn.Module):
@@ -90,7 +90,7 @@ class VelocityFeedback(nn.Module):
 
 def _velocity(features: jax.Array) -> jax.Array:
     """The velocity in :func:`frame_features` (unit scale, so the damper's gain is in 1/s)."""
-    return features[..., 3:6] * _SCALE[3:6]
+    return features[..., 3:6] * FRAME_FEATURE_SCALE[3:6]
 
 
 class MLPActor(nn.Module):
@@ -248,7 +248,7 @@ def window_inputs(window: jax.Array, dt: float, input_scale: tuple[float, ...] |
         x = frame_features(window, dt)
         older = x[..., :-1, _TARGET_PART]
         relative = (window[..., -1:, _OBS["position"]] - window[..., :-1, _OBS["target_position"]])
-        relative = relative / _SCALE[FRAME_FEATURE_LAYOUT["position_error"]]
+        relative = relative / FRAME_FEATURE_SCALE[FRAME_FEATURE_LAYOUT["position_error"]]
         older = jnp.concatenate([relative, older], axis=-1)
         older = older.reshape(older.shape[:-2] + (math.prod(older.shape[-2:]),))
         return jnp.concatenate([x[..., -1, :], older], axis=-1)

@@ -1,4 +1,4 @@
-"""``python -m experiments.bench {env,train,quadrotor} [options]`` (see :mod:`experiments.bench`). Each
+"""``python -m experiments.bench {env,train,quadrotor,c_export} [options]`` (see :mod:`experiments.bench`). Each
 sub-benchmark is imported only when asked for, so that one does not pay for the other's imports
 (and ``env`` can set its XLA device count before jax starts)."""
 from __future__ import annotations
@@ -7,7 +7,7 @@ import importlib
 import sys
 
 COMMANDS = {"env": "experiments.bench.env", "train": "experiments.bench.train",
-            "quadrotor": "experiments.bench.quadrotor"}
+            "quadrotor": "experiments.bench.quadrotor", "c_export": "experiments.bench.c_export"}
 
 
 def main(argv: list[str] | None = None) -> int:

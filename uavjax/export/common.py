@@ -82,9 +82,9 @@ def observation_transform(policy) -> dict:
     """How the graph turns each window frame into actor input (:func:`uavjax.networks.input_features`)."""
     scale = policy.agent.actor.input_scale
     if scale is None:
-        from uavjax.networks import _SCALE
+        from uavjax.networks import FRAME_FEATURE_SCALE
 
-        return {"kind": "frame_features", "dt": policy.agent.actor.dt, "divisor": _SCALE.tolist(),
+        return {"kind": "frame_features", "dt": policy.agent.actor.dt, "divisor": FRAME_FEATURE_SCALE.tolist(),
                 "description": "per frame [p - p_ref, v, attitude, omega, p_ref, (p_ref - the previous "
                                "frame's p_ref) / dt] (the first frame's previous p_ref is its own), "
                                "divided element-wise by divisor"}

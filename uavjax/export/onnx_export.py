@@ -73,7 +73,7 @@ class _Graph:
 def _frame_features(g: _Graph, window: str, k: int, dt: float) -> str:
     """:func:`uavjax.networks.frame_features` of ``window [batch, k, 15]``."""
     from uavjax.envs.uav_env import OBSERVATION_LAYOUT as L
-    from uavjax.networks import _SCALE
+    from uavjax.networks import FRAME_FEATURE_SCALE
 
     def part(name):
         return g.slice(window, L[name].start, L[name].stop, 2)
@@ -84,7 +84,7 @@ def _frame_features(g: _Graph, window: str, k: int, dt: float) -> str:
                                           axis=1)
     velocity = g.op("Div", g.op("Sub", target, previous), g.const(np.float32(dt), "dt"))
     features = g.op("Concat", g.op("Sub", p, target), rest, target, velocity, axis=2)
-    return g.op("Div", features, g.const(_SCALE, "frame_scale"))
+    return g.op("Div", features, g.const(FRAME_FEATURE_SCALE, "frame_scale"))
 
 
 def _input_features(g: _Graph, window: str, policy) -> str:
@@ -133,9 +133,9 @@ def _lstm_last_hidden(g: _Graph, x: str, k: int, cell: dict) -> str:
 
 def _velocity_feedback(g: _Graph, pre: str, newest: str, kernel: np.ndarray, action_size: int) -> str:
     """``pre + [v @ K, 0]`` (:class:`uavjax.networks.VelocityFeedback`), ``v`` the unscaled velocity."""
-    from uavjax.networks import _SCALE
+    from uavjax.networks import FRAME_FEATURE_SCALE
 
-    velocity = g.op("Mul", g.slice(newest, 3, 6, 1), g.const(_SCALE[3:6], "velocity_scale"))
+    velocity = g.op("Mul", g.slice(newest, 3, 6, 1), g.const(FRAME_FEATURE_SCALE[3:6], "velocity_scale"))
     padded = np.concatenate([np.asarray(kernel), np.zeros((3, action_size - 3), np.float32)], -1)
     return g.op("Add", pre, g.op("MatMul", velocity, g.const(padded, "velocity_feedback")))
 
