@@ -12,7 +12,7 @@ Then::
 
 The script trains ``TD3("MlpPolicy")`` with Gaussian exploration noise, then runs one deterministic
 episode of the training task's evaluation task (``EnvConfig.evaluation_config()``: from rest, no
-disturbance, fixed reference) and prints the SPEC §4 position/velocity MAE and RMSE beside those of
+disturbance, fixed reference) and prints the docs/task.md §4 position/velocity MAE and RMSE beside those of
 the observation-only PD controller (``uavjax.control``) and the optimal-control limit
 (``uavjax.limit``) of the same task.
 SB3 rescales its tanh actor to the ±5 action box of the env by itself. Expect TD3 from scratch to need
@@ -37,7 +37,7 @@ from uavjax.limit import metrics_of, optimal_control_limit
 
 
 def run_episode(env: UAVTrackingGymEnv, model, seed: int) -> dict:
-    """One deterministic episode; SPEC §4 metrics from the post-step pairs in ``info``."""
+    """One deterministic episode; docs/task.md §4 metrics from the post-step pairs in ``info``."""
     obs, _ = env.reset(seed=seed)
     positions, velocities, targets, target_velocities = [], [], [], []
     truncated = False
@@ -58,7 +58,7 @@ def main() -> None:
     parser.add_argument("--dt", type=float, default=0.1)
     parser.add_argument("--episode-steps", type=int, default=200)
     parser.add_argument("--action-noise-std", type=float, default=0.0,
-                        help="SPEC §5.3 disturbance σ of the env (not the exploration noise)")
+                        help="docs/task.md §5.3 disturbance σ of the env (not the exploration noise)")
     parser.add_argument("--exploration-sigma", type=float, default=0.5, help="m/s², rad/s²")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--save", default="td3_uavjax", help="path of the saved model (SB3 adds .zip)")

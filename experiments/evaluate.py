@@ -1,11 +1,11 @@
 """Evaluate every policy of a run directory on any condition and print the paper-style tables.
 
-``python -m experiments.evaluate --run DIR --trajectory spiral --dt 0.05 --action-noise-std 0.5``
+``python -m experiments.evaluate --run DIR --env.trajectory spiral --env.dt 0.05 --env.action-noise-std 0.5``
 
 Every :class:`~uavjax.envs.uav_env.EnvConfig` field is a flag; a field that is not given keeps the
 value of the task the policies were trained on (the run's ``config.json``, or the first policy's
 stored training config), except that the start is always at rest (the paper's protocol) and
-``--episode-steps`` defaults to the number of steps that keeps the training episode's duration (20 s
+``--env.episode-steps`` defaults to the number of steps that keeps the training episode's duration (20 s
 at dt 0.1: 400 steps at dt 0.05). With action noise the figures are averaged over ``--noise-seeds``
 episodes (noise keys ``PRNGKey(0) … PRNGKey(n-1)``); without noise one deterministic episode is run.
 
@@ -60,12 +60,12 @@ class Options:
     """write the PNG figures"""
     force: bool = False
     """recompute even if the same evaluation exists"""
-    env: Annotated[EnvFlags, tyro.conf.arg(name="")] = dataclasses.field(default_factory=EnvFlags)
+    env: EnvFlags = dataclasses.field(default_factory=EnvFlags)
 
 
 def condition_from_options(options: Options, base: EnvConfig) -> Condition:
     """The :func:`uavjax.suite.condition` of the flags on the training task ``base``."""
-    return condition(base, given(options.env, "--"), noise_seeds=options.noise_seeds,
+    return condition(base, given(options.env, "--env."), noise_seeds=options.noise_seeds,
                      tell_policy_dt=options.tell_policy_dt, name=options.name)
 
 
@@ -113,7 +113,7 @@ def evaluate_quadrotor(options: Options, policies: dict) -> int:
     from experiments.studies.quadrotor_report import tables
     from uavjax.io import atomic_write, write_json
 
-    if given(options.env, "--"):
+    if given(options.env, "--env."):
         raise UsageError("the --EnvConfig flags set a condition of the paper's task; a quadrotor run is "
                          "scored on its evaluation references, nominal and randomised")
     episodes = options.noise_seeds or 16

@@ -28,7 +28,7 @@ Presets (``--preset``): ``quick`` (the default; every algorithm on 4 seeds in un
 2-core CPU, compilation included; PD expert), ``protocol`` (the paper's protocol: 1000 episodes × 4 seeds
 per algorithm, dt 0.1, 200 steps; trained-policy expert; hours) and ``smoke`` (a tiny end-to-end run for
 the tests). Every flag overrides the preset: ``--algorithms td3 td3_lstm_bc --seeds 2 --episodes 300
---out runs/x --expert pd|trained|PATH``, any TrainConfig field as ``--train.FIELD`` and any field of
+--out runs/x --expert pd|trained|PATH``, any TrainConfig field as ``--FIELD`` (as in ``experiments.train``) and any field of
 the training task as ``--env.FIELD``. ``--algorithms`` takes any name of :mod:`uavjax.algorithms`,
 the paper's five and registered variants.
 
@@ -120,8 +120,8 @@ class Options:
     DIR/<algorithm>/seed_<i>/ and is what the experiments and the report use"""
     overlay: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
     """an overlay of every algorithm's preset (uavjax/presets/paper/overlays/<name>.toml, e.g.
-    'published'), applied before the sweep preset's and the --train fields (repeatable)"""
-    train: TrainFlags = dataclasses.field(default_factory=TrainFlags)
+    'published'), applied before the sweep preset's and the TrainConfig flags (repeatable)"""
+    train: Annotated[TrainFlags, tyro.conf.arg(name="")] = dataclasses.field(default_factory=TrainFlags)
     """TrainConfig fields for every algorithm"""
     env: EnvFlags = dataclasses.field(default_factory=EnvFlags)
     """fields of the training task (EnvConfig)"""

@@ -63,7 +63,7 @@ PRESETS: dict[str, Preset] = {
     "quick": Preset(
         description="all five algorithms x 4 seeds in under 10 minutes on 2 CPU cores (compilation "
                     "included); observation-only PD controller as the BC expert",
-        # The from-scratch agents at their experiments.train defaults (the stable recipe converges
+        # The from-scratch agents at their experiments.train defaults (the preset converges
         # there); the BC agents start from a cloned PD expert, which the Q-filtered online phase
         # keeps: TD3-LSTM-BC (4 seeds) ends at 0.0401-0.0404 after 3200 episodes (measured). From a
         # trained TD3 expert (0.0427, --expert trained) it needs more to pass it: 0.0415-0.0423 at
@@ -172,7 +172,7 @@ def make_plan(options, argv: list[str] | None = None) -> Plan:
 
     train_env = EnvConfig(**{**preset.env, **given(options.env)})
     # Flags override the preset's shared and per-algorithm fields.
-    flags = given(options.train, "--train.")
+    flags = given(options.train, "--")
     configs = {}
     for alg in trained_order:
         entry = algorithms.get(alg)  # a variant takes its base's preset settings

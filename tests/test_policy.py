@@ -23,7 +23,7 @@ ENV = EnvConfig(episode_steps=12)
 
 
 def config_for(algorithm: str) -> TrainConfig:
-    # The paper recipe: its actors start away from zero, so that equal actions say something.
+    # The published learner: its actors start away from zero, so that equal actions say something.
     return presets.load(algorithm=algorithm, overlays=("published",), env=ENV, window=4 if "lstm" in algorithm else 1,
                        episodes=16, num_envs=4, batch_size=16, buffer_steps=40, warmup_steps=4,
                        actor_freeze_steps=0, actor_hidden=(16,), critic_hidden=(16,), lstm_size=8,

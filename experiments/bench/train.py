@@ -5,7 +5,7 @@
 
 Every algorithm runs at the default :class:`~uavjax.config.TrainConfig` sizes (32 envs, 200-step
 episodes, batch 256, 1 update per lockstep step, 64-64 networks, LSTM 32 over the config's window,
-k = 2 under the stable recipe, ``--lstm-window`` to change it) with two changes
+k = 2 in the presets, ``--lstm-window`` to change it) with two changes
 that only move the schedule, not the program's shapes: ``chunk_rounds`` (default 1) and a warm-up of
 ``ceil(batch_size / num_envs)`` steps with no actor freeze, so that in every timed chunk every
 lockstep step does one critic update and every ``policy_delay``-th update also updates the actor
@@ -105,7 +105,7 @@ class Options:
     """XLA CPU devices the seeds are split over, as the runner splits them (a seed count that does
     not divide runs on the largest divisor); run once per device count to compare them"""
     lstm_window: Optional[int] = None
-    """window k of the LSTM agents (default: the config's, 2 under the stable recipe; the paper's is 8)"""
+    """window k of the LSTM agents (default: the config's, 2 in the presets; the published learner's is 8)"""
     flops: bool = True
     """count each update's FLOPs (XLA cost analysis) and time an f32 matmul: achieved GFLOP/s"""
 

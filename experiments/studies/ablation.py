@@ -3,7 +3,7 @@
 For each expert (:data:`EXPERTS`: the observation-only PD with its deadbeat gains, the plain linear
 PD, the weak PD; or a trained policy's directory ``DIR/<algorithm>/seed_<i>``, the paper's protocol,
 whose outputs go to ``OUT/policy_<algorithm>_seed_<i>/``), trains TD3-LSTM-BC on 4 seeds several ways (:data:`METHODS`; by default behaviour
-cloning only, the paper recipe's TD3+BC online phase, plain TD3 after BC (the paper's Algorithm 1) on
+cloning only, the published learner's TD3+BC online phase, plain TD3 after BC (the paper's Algorithm 1) on
 the stable learner, and the Q-filtered online phase, this project's default) and evaluates every
 policy deterministically on the spiral (docs/task.md §4), under the paper's action noise (σ = 0.5, 8 noise
 episodes) and at dt 0.05, beside the expert itself, each seed's own BC start and the limit, with the
@@ -70,13 +70,13 @@ METHODS: dict[str, dict] = {
 
 METHOD_DESCRIPTIONS: dict[str, str] = {
     "bc_only": "no online phase",
-    "bc_td3": "{episodes} online episodes of plain TD3, the paper's Algorithm 1 (paper recipe)",
-    "bc_td3bc": "{episodes} online episodes regularised by TD3+BC (paper recipe)",
+    "bc_td3": "{episodes} online episodes of plain TD3, the paper's Algorithm 1 (published learner)",
+    "bc_td3bc": "{episodes} online episodes regularised by TD3+BC (published learner)",
     "bc_td3bc_nstep": "{episodes} online episodes regularised by TD3+BC with 3-step targets, 3 critic "
-                      "updates per lockstep step and α = 5 (paper recipe)",
-    "bc_td3_stable": "{episodes} online episodes of plain TD3 (Algorithm 1) under the stable recipe",
-    "bc_td3bc_stable": "{episodes} online episodes regularised by TD3+BC under the stable recipe",
-    "bc_qfilter": "{episodes} online episodes with the Q-filtered BC term under the stable recipe, "
+                      "updates per lockstep step and α = 5 (published learner)",
+    "bc_td3_stable": "{episodes} online episodes of plain TD3 (Algorithm 1) on the preset's learner",
+    "bc_td3bc_stable": "{episodes} online episodes regularised by TD3+BC on the preset's learner",
+    "bc_qfilter": "{episodes} online episodes with the Q-filtered BC term on the preset's learner, "
                   "this project's default",
 }
 """One phrase per :data:`METHODS` entry for reports (``{episodes}``: the online episodes)."""
@@ -244,7 +244,7 @@ def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, 
             policies = [Policy(config, jax.tree.map(lambda x, i=i: x[i], actors)) for i in range(args.seeds)]
             results[expert_name][method] = {
                 c: [_mae(m) for m in suite.evaluate_policies(policies, cond)[0]] for c, cond in conds.items()}
-            if result.logs.get("bc_start"):  # this method's own clone (its window and recipe)
+            if result.logs.get("bc_start"):  # this method's own clone (its window and learner)
                 results[expert_name][method]["bc_start"] = result.logs["bc_start"]["position_mae"]
             results[expert_name][method]["seconds"] = time.time() - t0
             log(f"   {method}: {results[expert_name][method]}")

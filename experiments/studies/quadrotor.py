@@ -43,7 +43,7 @@ BC_ONLINE = dict(bc_regularisation="td3bc", td3bc_alpha=0.1, actor_lr=1e-5, acto
                  exploration_noise=0.05, exploration_noise_min=0.01, target_noise=0.02,
                  target_noise_clip=0.05)
 """The BC agents' online phase: TD3+BC with a small Q weight and a slow actor, small exploration. The
-stable recipe's Q-filtered phase with its noise took the clone of Lee from 2 mm to 1-5 cm and crashes
+preset's Q-filtered phase with its noise took the clone of Lee from 2 mm to 1-5 cm and crashes
 (docs/quadrotor.md, "Learning")."""
 
 
