@@ -11,10 +11,12 @@ microcontroller); nothing is allocated; only ``expf`` and ``tanhf`` come from li
 """
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
+
+from uavjax.export.c_model import (ActorWeights, actor_weights, as_f32, observation_names,  # noqa: F401
+                                     operation_counts, params_sha256)
 
 HEADER = "uavjax_policy.h"
 SOURCE = "uavjax_policy.c"
@@ -22,135 +24,6 @@ PREFIX = "uavjax_policy"
 MACRO = "UAVJAX_POLICY"
 
 _VALUES_PER_LINE = 8
-
-
-@dataclasses.dataclass(frozen=True)
-class _Dense:
-    """One ``nn.Dense``: ``y = x @ kernel + bias``, ``kernel [in, out]`` as flax stores it."""
-
-    kernel: np.ndarray
-    bias: np.ndarray
-
-
-@dataclasses.dataclass(frozen=True)
-class _LSTM:
-    """The fused LSTM parameters of :class:`uavjax.networks._LSTMCellParams` (gates i, f, g, o)."""
-
-    w_x: np.ndarray  # [d, 4H]
-    w_h: np.ndarray  # [H, 4H]
-    b: np.ndarray  # [4H]
-
-    @property
-    def size(self) -> int:
-        return self.w_h.shape[0]
-
-
-@dataclasses.dataclass(frozen=True)
-class _Actor:
-    """Everything of the actor the C code needs, as float32 numpy arrays and plain numbers."""
-
-    window: int
-    observation_size: int
-    action_size: int
-    action_bound: float
-    dt: float
-    input_scale: tuple[float, ...] | None  # None: the paper's frame features
-    feature_scale: np.ndarray  # what each input feature is divided by
-    head: tuple[_Dense, ...]  # ReLU between layers, none after the last
-    lstm: _LSTM | None
-    velocity_feedback: np.ndarray | None  # [3, 3]
-
-    @property
-    def feature_size(self) -> int:
-        return len(self.feature_scale)
-
-
-def _f32(x) -> np.ndarray:
-    return np.asarray(x, np.float32)
-
-
-def _dense_layers(tree: dict) -> tuple[_Dense, ...]:
-    """The ``Dense_0``, ``Dense_1``, … of an :class:`uavjax.networks.MLP`, in order."""
-    names = sorted((k for k in tree if k.startswith("Dense_")), key=lambda k: int(k.split("_")[1]))
-    return tuple(_Dense(_f32(tree[k]["kernel"]), _f32(tree[k]["bias"])) for k in names)
-
-
-def _lstm(cell: dict) -> _LSTM:
-    """Fuse the cell's per-gate kernels as :class:`uavjax.networks._LSTMCellParams` does."""
-    gates = "ifgo"
-    return _LSTM(w_x=np.concatenate([_f32(cell[f"i{g}"]["kernel"]) for g in gates], -1),
-                 w_h=np.concatenate([_f32(cell[f"h{g}"]["kernel"]) for g in gates], -1),
-                 b=np.concatenate([_f32(cell[f"h{g}"]["bias"]) for g in gates], -1))
-
-
-def _actor(policy) -> _Actor:
-    """Read the actor's structure from ``policy.agent.actor`` and its numbers from ``policy.params``."""
-    from uavjax.networks import FRAME_FEATURE_SCALE, LSTMActor, MLPActor
-
-    module = policy.agent.actor
-    params = policy.params["params"]
-    if isinstance(module, LSTMActor):
-        lstm, head = _lstm(params["rnn"]["cell"]), _dense_layers(params["head"])
-    elif isinstance(module, MLPActor):
-        lstm, head = None, _dense_layers(params["MLP_0"])
-    else:
-        raise TypeError(f"export_c: no C export for the actor {type(module).__name__}")
-    feedback = params.get("velocity_feedback")
-    scale = FRAME_FEATURE_SCALE if module.input_scale is None else module.input_scale
-    return _Actor(window=policy.window, observation_size=policy.actor_observation_size,
-                  action_size=module.action_size, action_bound=float(module.action_bound),
-                  dt=float(module.dt), input_scale=module.input_scale, feature_scale=_f32(scale),
-                  head=head, lstm=lstm,
-                  velocity_feedback=None if feedback is None else _f32(feedback["kernel"]))
-
-
-# -- what the header records ------------------------------------------------------------------------
-
-
-def params_sha256(policy) -> str:
-    """The ``params_sha256`` of the policy's ``policy.json``; for a policy not loaded from disk, the
-    digest :func:`uavjax.policy.save_policy` would store."""
-    if policy.params_sha256 is not None:
-        return policy.params_sha256
-    import jax
-    from flax import serialization
-
-    from uavjax.io import bytes_digest
-
-    return bytes_digest(serialization.to_bytes(jax.tree.map(np.asarray, policy.params)))
-
-
-def operation_counts(policy) -> dict[str, int]:
-    """What one ``uavjax_policy_act`` computes: multiply-accumulates (dense, LSTM input and recurrent
-    terms; the recurrent one is skipped at the window's first frame, where ``h = 0``), ``expf`` calls
-    (the LSTM's three sigmoid gates), ``tanhf`` calls (the LSTM's cell gate and output, the squashing)
-    and ``flops`` (2 per multiply-accumulate; the element-wise work is left out)."""
-    actor = _actor(policy)
-    macs = sum(layer.kernel.size for layer in actor.head)
-    expf = tanhf = 0
-    if actor.lstm is not None:
-        k, h = actor.window, actor.lstm.size
-        macs += k * actor.lstm.w_x.size + (k - 1) * actor.lstm.w_h.size
-        expf, tanhf = 3 * h * k, 2 * h * k
-    if actor.velocity_feedback is not None:
-        macs += actor.velocity_feedback.size
-    tanhf += actor.action_size
-    return {"macs": macs, "flops": 2 * macs, "expf": expf, "tanhf": tanhf}
-
-
-def observation_names(policy) -> list[str]:
-    """One name per actor observation element, ``group[i]``; a preview as ``preview_<steps>[i]``."""
-    from uavjax.export.common import observation_layout
-
-    names: list[str] = []
-    steps = getattr(policy.env_config, "preview_steps", ())
-    for group, (start, stop) in observation_layout(policy).items():
-        if group == "preview":  # 3 per look-ahead: name each by its look-ahead in steps
-            names += [f"preview_{n}[{i}]" for n in steps for i in range(3)]
-        else:
-            names += [f"{group}[{i}]" for i in range(stop - start)]
-    assert len(names) == policy.actor_observation_size, names
-    return names
 
 
 def _action_note(task: str, bound: float) -> str:
@@ -179,7 +52,7 @@ def _c_float(x: float) -> str:
 
 def _c_array(name: str, values: np.ndarray, comment: str) -> str:
     """``static const float NAME[n] = {...};`` with ``values`` flattened in C order."""
-    flat = _f32(values).ravel()
+    flat = as_f32(values).ravel()
     lines = [", ".join(_c_float(v) for v in flat[i:i + _VALUES_PER_LINE])
              for i in range(0, len(flat), _VALUES_PER_LINE)]
     body = ",\n    ".join(lines)
@@ -194,7 +67,7 @@ def _macro_name(group: str) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in group).upper()
 
 
-def _header(policy, actor: _Actor) -> str:
+def _header(policy, actor: ActorWeights) -> str:
     """The header: what the policy is (digests, task, layout) and the three declarations."""
     import uavjax
     from uavjax.envs.tasks import task_of
@@ -282,7 +155,7 @@ void {PREFIX}_act({PREFIX}_state *state, const float obs[{MACRO}_OBS_SIZE],
 """
 
 
-def _weights(actor: _Actor) -> str:
+def _weights(actor: ActorWeights) -> str:
     """The constant arrays; dense kernels transposed to ``[out][in]``, so that every output is one
     contiguous dot product (sequential reads from flash)."""
     parts = [_c_array("FEATURE_SCALE", actor.feature_scale, "each input feature is divided by this")]
@@ -301,7 +174,7 @@ def _weights(actor: _Actor) -> str:
     return "\n".join(parts)
 
 
-def _frame_input(actor: _Actor) -> str:
+def _frame_input(actor: ActorWeights) -> str:
     """``frame_input(state, t, x)``: frame ``t``'s actor input, as ``input_features``."""
     if actor.input_scale is not None:
         return f"""\
@@ -398,7 +271,7 @@ static void lstm_last_hidden(const uavjax_policy_state *s, float h[LSTM_SIZE])
 """
 
 
-def _act(actor: _Actor) -> str:
+def _act(actor: ActorWeights) -> str:
     """``uavjax_policy_act``: push, features (and LSTM), the head with ReLUs, the squashing."""
     widths = [layer.kernel.shape[1] for layer in actor.head]
     head_input = actor.feature_size + (actor.lstm.size if actor.lstm is not None else 0)
@@ -464,7 +337,7 @@ def _names(policy) -> str:
     return f"const char *const {PREFIX}_observation_names[OBS_SIZE] = {{\n    {names}\n}};\n"
 
 
-def _source(policy, actor: _Actor) -> str:
+def _source(policy, actor: ActorWeights) -> str:
     """The implementation: constants, weights, and the step."""
     from uavjax.networks import FRAME_FEATURE_SCALE
 
@@ -500,7 +373,7 @@ def export_c(policy, out: Path) -> list[Path]:
     :class:`uavjax.policy.Policy`, MLP or LSTM actor, any task); returns the two paths."""
     from uavjax.io import atomic_write
 
-    actor = _actor(policy)
+    actor = actor_weights(policy)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     header, source = out / HEADER, out / SOURCE
