@@ -109,6 +109,9 @@ class Options:
     """skip finished stages and continue interrupted trainings (--no-resume redoes all)"""
     progress: bool = True
     """progress bars"""
+    tensorboard: bool = True
+    """the trainings write TensorBoard event files to DIR/<algorithm>/tb/[<run id>/]seed_<i>/ (watch
+    with tensorboard --logdir DIR); --no-tensorboard writes none (the CSV logs stay)"""
     devices: Optional[int] = None
     """XLA CPU devices each training's seeds are split over (default: one per core)"""
     figures: bool = True
@@ -134,7 +137,8 @@ def sweep(options: Options, argv: list[str]) -> int:
     plan = make_plan(options, argv)
     check_out_dir(plan.out)
     try:
-        run_sweep(plan, resume=options.resume, progress=options.progress, figures=options.figures)
+        run_sweep(plan, resume=options.resume, progress=options.progress, figures=options.figures,
+                  tensorboard=options.tensorboard)
     except ConfigMismatchError as e:
         raise type(e)(f"{e} (use another --out, or --no-resume)", e.fields) from e
     return 0

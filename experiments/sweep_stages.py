@@ -44,7 +44,7 @@ def _train_marker(plan: Plan, alg: str) -> Path:
 
 
 def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bool, progress: bool,
-                stages: Stages) -> dict:
+                stages: Stages, tensorboard: bool = True) -> dict:
     from uavjax.runner import run_training
 
     config = plan.configs[alg]
@@ -68,7 +68,7 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
     stages.info(f"config: {plan.out / alg / 'config.toml'}")
     t = time.perf_counter()
     kwargs = dict(expert=expert, resume=resume, progress=progress, overwrite=not resume, name=alg,
-                  checkpoint_every=None, checkpoint_interval=CHECKPOINT_SECONDS)
+                  checkpoint_every=None, checkpoint_interval=CHECKPOINT_SECONDS, tensorboard=tensorboard)
     grid_info = None
     if plan.grid is None:
         result = run_training(config, list(plan.seeds), plan.out, **kwargs)
@@ -317,8 +317,10 @@ def report_stage(plan: Plan, metrics: dict, results: dict[str, dict], stages: St
     stages.info(f"wrote {path}")
 
 
-def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures: bool = True) -> dict:
-    """Run every stage of ``plan`` (skipping finished ones); returns the loaded ``metrics.json``."""
+def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures: bool = True,
+              tensorboard: bool = True) -> dict:
+    """Run every stage of ``plan`` (skipping finished ones); returns the loaded ``metrics.json``.
+    ``tensorboard``: the trainings write TensorBoard events (:mod:`uavjax.tensorboard_events`)."""
     from uavjax.checkpoint import expert_digest
 
     t0 = time.perf_counter()
@@ -335,7 +337,7 @@ def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures
     _check_studies(plan, resume)
     markers: dict[str, dict] = {}
     for alg in first:
-        markers[alg] = train_stage(plan, alg, None, None, resume, progress, stages)
+        markers[alg] = train_stage(plan, alg, None, None, resume, progress, stages, tensorboard)
     expert_meta = None
     if bc:
         dataset = expert_stage(plan, markers, resume, stages)
@@ -343,7 +345,7 @@ def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures
         expert_meta = {**dataset.metadata, "sha256": sha, "num_episodes": dataset.num_episodes,
                        "path": str(plan.out / "expert" / "expert.npz")}
         for alg in bc:
-            markers[alg] = train_stage(plan, alg, dataset, sha, resume, progress, stages)
+            markers[alg] = train_stage(plan, alg, dataset, sha, resume, progress, stages, tensorboard)
     cond_results = {}
     for cond in plan.conditions:
         stages.start(f"evaluate: {cond.label}")

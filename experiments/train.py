@@ -2,8 +2,10 @@
 
 Every :class:`~uavjax.config.TrainConfig` field is a flag (``--episodes 256 --num-envs 16``,
 ``--actor-hidden 64 64``, ``--env.dt 0.05``, ``--env.trajectory-params radius=3 speed=0.3``). Results,
-checkpoints and the expert dataset go under ``--out`` (see :mod:`uavjax.runner`); an interrupted run
-continues from its latest checkpoint when started again with the same flags.
+checkpoints and the expert dataset go under ``--out`` (see :mod:`uavjax.runner`), each seed's
+TensorBoard events to ``DIR/<algorithm>/tb/seed_<i>/`` after every chunk (``tensorboard --logdir
+DIR``; ``--no-tensorboard``: none); an interrupted run continues from its latest checkpoint when
+started again with the same flags.
 
 Behaviour-cloning agents (``td3_bc``, ``td3_lstm_bc``) need expert data: ``--expert pd`` (the default for
 them) collects it with the observation-only PD controller (:func:`uavjax.experts.build`: half the
@@ -100,6 +102,9 @@ class Options:
     directory is refused)"""
     progress: bool = True
     """show a progress bar"""
+    tensorboard: bool = True
+    """write TensorBoard event files of every seed to DIR/<algorithm>/tb/[<run id>/]seed_<i>/ after
+    every chunk (watch with tensorboard --logdir DIR); --no-tensorboard writes none (the CSV logs stay)"""
     keep_checkpoints: int = 3
     """checkpoints kept (the latest ones)"""
     checkpoint_every: Optional[int] = None
@@ -279,7 +284,8 @@ def train(options: Options) -> int:
     kwargs = dict(expert=expert, resume=options.resume, progress=options.progress, process=process,
                   keep_checkpoints=options.keep_checkpoints, checkpoint_every=options.checkpoint_every,
                   checkpoint_interval=(options.checkpoint_seconds if options.checkpoint_every is None
-                                       else None), overwrite=options.overwrite)
+                                       else None), overwrite=options.overwrite,
+                  tensorboard=options.tensorboard)
     if grid is None:
         result = run_training(config, seeds, options.out, **kwargs)
     else:

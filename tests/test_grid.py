@@ -98,7 +98,8 @@ def test_resume_needs_the_same_grid(grid_run):
                      overwrite=True)
     run_dir = other.training.run_dir
     assert sorted(p.name for p in run_dir.iterdir() if p.is_dir()) == \
-        ["actor_lr=0.0001", "actor_lr=0.0002", "checkpoints"]
+        ["actor_lr=0.0001", "actor_lr=0.0002", "checkpoints", "tb"]
+    assert sorted(p.name for p in (run_dir / "tb").iterdir()) == ["actor_lr=0.0001", "actor_lr=0.0002"]
     assert {r["run_id"] for r in json.loads((run_dir / RANKING_JSON).read_text())["rows"]} == \
         {"actor_lr=0.0001", "actor_lr=0.0002"}
 

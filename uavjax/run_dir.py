@@ -16,6 +16,7 @@ from uavjax.checkpoint import (Checkpointer, CheckpointError, ConfigMismatchErro
 from uavjax.config import TrainConfig
 from uavjax.grid import REPORT_FILES, Grid, as_grid
 from uavjax.processes import ProcessShare
+from uavjax.tensorboard_events import TB_DIR
 from uavjax.validation import is_integer
 
 
@@ -43,7 +44,8 @@ def check_output_dir(path: str | Path) -> Path:
 
 def _output_dirs(run_dir: Path) -> list[Path]:
     """The ``seed_*`` output directories under ``run_dir``, grid points' (``<run id>/seed_*``) too."""
-    return sorted(run_dir.glob("seed_*")) + sorted(run_dir.glob("*/seed_*"))
+    points = [d for d in run_dir.glob("*/seed_*") if d.parent.name != TB_DIR]  # tb/seed_*: events only
+    return sorted(run_dir.glob("seed_*")) + sorted(points)
 
 
 def _foreign_outputs(run_dir: Path, config: TrainConfig, grid: list | None = None) -> ConfigMismatchError | None:
@@ -128,6 +130,7 @@ def prepare_run_dir(ckpt: Checkpointer, run_dir: Path, config: TrainConfig, seed
                     seed_dir.parent.rmdir()  # a grid point's directory, now empty
         for name in REPORT_FILES:  # a grid's ranking and plot: rewritten when the new run ends
             (run_dir / name).unlink(missing_ok=True)
+        shutil.rmtree(run_dir / TB_DIR, ignore_errors=True)  # the old runs' curves (other grid points too)
     elif not resume and ckpt.steps:
         ckpt.delete_all()
 

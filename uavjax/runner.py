@@ -4,10 +4,12 @@
 program, the state donated to each chunk. Between chunks (``jax.debug.callback`` is unreliable inside
 it) it reports progress, stops on a non-finite value before the chunk is written and checkpoints;
 ``resume=True`` continues bit for bit. Each ``out_dir/<name>/seed_<i>/`` gets ``policy/``, the logs and
-``metrics.json`` (docs/task.md §4 metrics of the loaded policy, deterministic, from rest).
+``metrics.json`` (docs/task.md §4 metrics of the loaded policy, deterministic, from rest); from the
+first chunk on, ``out_dir/<name>/tb/`` the TensorBoard events (:mod:`uavjax.tensorboard_events`).
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import sys
@@ -36,6 +38,7 @@ from uavjax.run_dir import (OutputError, check_output_dir, check_run_dir, checkp
                             prepare_run_dir, process_seeds)
 from uavjax.run_logs import (EVAL_FIELDS, append, complete_logs, empty_logs, write_bc_loss_csv,
                              write_round_csv)
+from uavjax.tensorboard_events import EventsWriteError, Run, RunEvents, events_dir
 from uavjax.validation import is_integer
 
 CONFIG_FILE = "config.toml"
@@ -66,10 +69,19 @@ class TrainingResult:
 
     def runs(self) -> list[tuple[str | None, TrainConfig, int]]:
         """``(run id, config, seed)`` of every run of the run axis (run id ``None`` without a grid)."""
-        if self.grid is None:
-            return [(None, self.config, s) for s in self.seeds]
-        return [(rid, c, s) for rid, c in zip(self.grid.run_ids, self.grid.configs(self.config))
-                for s in self.seeds]
+        return _runs(self.config, self.seeds, self.grid)
+
+
+def _runs(config: TrainConfig, seeds: Sequence[int], grid: Grid | None) -> list[tuple[str | None, TrainConfig, int]]:
+    """``(run id, config, seed)`` of every run of the run axis, points × seeds (point-major)."""
+    if grid is None:
+        return [(None, config, s) for s in seeds]
+    return [(rid, c, s) for rid, c in zip(grid.run_ids, grid.configs(config)) for s in seeds]
+
+
+def _seed_dir(run_dir: Path, run_id: str | None, seed: int) -> Path:
+    """A run's output directory: ``run_dir/[<run id>/]seed_<seed>``."""
+    return run_dir / (run_id or "") / f"seed_{seed}"
 
 
 def seed_keys(seeds: Sequence[int]) -> jax.Array:
@@ -122,7 +134,8 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                  progress: bool = True, *, keep_checkpoints: int = 3, checkpoint_every: int | None = 1,
                  checkpoint_interval: float | None = None, stop_after_chunks: int | None = None, overwrite: bool = False,
                  name: str | None = None, grid: Grid | dict | Sequence[str] | None = None,
-                 process: ProcessShare | tuple[int, int] | None = None) -> TrainingResult:
+                 process: ProcessShare | tuple[int, int] | None = None,
+                 tensorboard: bool = True) -> TrainingResult:
     """Train ``config`` for every seed; returns a :class:`TrainingResult`.
 
     ``seeds`` is a count or the seeds (with ``process``: all of the run's); results go to
@@ -132,6 +145,8 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
     ``checkpoint_every`` chunks or ``checkpoint_interval`` seconds, after the last chunk and at
     ``stop_after_chunks`` (a later call resumes). ``grid`` trains every point × seed in one program
     (:func:`uavjax.grid.as_grid`); ``process`` is this process's share of a multi-process run.
+    ``tensorboard`` writes each run's TensorBoard events to ``tb/[<run id>/]seed_<i>/`` after every
+    chunk (:mod:`uavjax.tensorboard_events`; ``False``: none, the CSV logs stay).
     Raises ``OutputError``, ``CheckpointWriteError`` and ``NonFiniteError`` with the last good
     checkpoint kept.
     """
@@ -161,6 +176,8 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
     S = len(seeds) * (1 if grid is None else len(grid))  # the run axis: points × seeds
     run_seeds = [s for _ in range(S // len(seeds)) for s in seeds]
     labels = None if grid is None else [f"{rid} seed {s}" for rid in grid.run_ids for s in seeds]
+    events = RunEvents([Run(events_dir(run_dir, rid, s), c, s, rid)
+                        for rid, c, s in _runs(config, seeds, grid)] if tensorboard else [])
 
     with open_checkpointer(ckpt_dir, keep=keep_checkpoints) as ckpt:
         prepare_run_dir(ckpt, run_dir, config, seeds, expert_sha, resume=resume, overwrite=overwrite,
@@ -186,6 +203,8 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
             state = programs.place(restored.state)
             logs, start_chunk, resumed_from = complete_logs(restored.logs), restored.step, restored.step
             del restored
+            with _events_failure(ckpt):
+                events.start(logs, start_chunk, fresh=False)
         else:
             t = time.perf_counter()
             state = programs.init(seed_keys(run_seeds), expert)
@@ -201,6 +220,8 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                 logs["bc_start"] = {f: np.asarray(getattr(start, f)).tolist() for f in EVAL_FIELDS}
             check_finite(host, None, None, config=config, seeds=run_seeds, chunk=-1, last_good_step=None,
                           checkpoint_dir=ckpt_dir, labels=labels)
+            with _events_failure(ckpt):
+                events.start(logs, 0, fresh=True)
             t = time.perf_counter()
             ckpt.save(0, host, config=config, seeds=seeds, logs=logs, expert_sha256=expert_sha,
                       extra=None if grid is None else {"grid": grid_json})
@@ -224,7 +245,8 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                 t = time.perf_counter()
                 state, (round_logs, eval_log) = programs.chunk(state, jnp.int32(chunk))
                 round_logs, eval_log = jax.device_get((round_logs, eval_log))  # waits for the chunk
-                run_seconds += time.perf_counter() - t
+                chunk_seconds = time.perf_counter() - t
+                run_seconds += chunk_seconds
                 flagged = has_nonfinite(round_logs, eval_log)
                 stopping = stop_after_chunks is not None and chunk + 1 - start_chunk >= stop_after_chunks
                 due = ((checkpoint_every is not None and (chunk + 1) % checkpoint_every == 0)
@@ -239,6 +261,9 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                 check_finite(host, round_logs, eval_log, config=config, seeds=run_seeds, chunk=chunk,
                               last_good_step=ckpt.latest_step, checkpoint_dir=ckpt_dir, labels=labels)
                 append(logs, round_logs, eval_log)
+                # Before its checkpoint: a resume cuts events the checkpoints do not reach, never lacks any.
+                with _events_failure(ckpt):
+                    events.write_chunk(logs, chunk, chunk_seconds)
                 chunk += 1
                 if host is not None:
                     t = time.perf_counter()
@@ -274,6 +299,20 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
                                                f"; stopped after chunk {chunk}/{config.num_chunks}"),
               file=sys.stderr)
     return result
+
+
+@contextlib.contextmanager
+def _events_failure(ckpt: Checkpointer):
+    """A failed event write in the block becomes an :class:`OutputError` naming the file and the
+    checkpoint a rerun resumes from."""
+    try:
+        yield
+    except EventsWriteError as e:
+        kept = ckpt.latest_step
+        where = ("no complete checkpoint exists yet" if kept is None else
+                 f"the latest complete checkpoint, step {kept}, is intact: rerun to resume from it")
+        raise OutputError(f"{e}; {where} (--no-tensorboard, tensorboard=False: train without "
+                          "events)") from e
 
 
 def _restore_latest(ckpt: Checkpointer, target, config, seeds, expert_sha, grid):
@@ -327,7 +366,7 @@ def _write_outputs(result: TrainingResult, programs: Programs, expert_sha: str |
     points = [None] * len(result.seeds) if result.grid is None else [
         p for p in result.grid.points for _ in result.seeds]
     for i, ((run_id, config, seed), point) in enumerate(zip(result.runs(), points)):
-        seed_dir = result.run_dir / (run_id or "") / f"seed_{seed}"
+        seed_dir = _seed_dir(result.run_dir, run_id, seed)
         seed_dir.mkdir(parents=True, exist_ok=True)
         params = jax.tree.map(lambda x: x[i], actor)
         grid_meta = {} if point is None else {"grid": point, "run_id": run_id}
