@@ -9,11 +9,9 @@ synchronous and leave no numpy view on device buffers (that would turn the next 
 """
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import dataclasses
 import json
-import logging as _logging
 import os
 import shutil
 import threading
@@ -26,6 +24,7 @@ import numpy as np
 
 from uavjax.config import TrainConfig
 from uavjax.io import array_digest, host_copy, to_jsonable  # host_copy: re-exported
+from uavjax.orbax_quiet import failing_quietly, quiet_orbax
 from uavjax.validation import is_integer
 
 FORMAT_VERSION = 1
@@ -132,48 +131,6 @@ def _leaf_table(tree) -> tuple[list[str], list[Any], Any]:
     return paths, [leaf for _, leaf in path_leaves], treedef
 
 
-@contextlib.contextmanager
-def _quiet_orbax(level: int = _logging.ERROR):
-    """Silence orbax's absl logs below ``level`` while orbax runs (default: its INFO/WARNING logs of
-    every save and restore)."""
-    logger = _logging.getLogger("absl")
-    before = logger.level
-    logger.setLevel(level)
-    try:
-        yield
-    finally:
-        logger.setLevel(before)
-
-
-class _AbandonableLoop(asyncio.SelectorEventLoop):
-    """An event loop that drops the callbacks scheduled on it once it is closed."""
-
-    def call_soon_threadsafe(self, callback, *args, context=None):
-        if self.is_closed():
-            # tensorstore completes the writes of a failed save after orbax closed their loop
-            return None
-        return super().call_soon_threadsafe(callback, *args, context=context)
-
-
-class _AbandonableLoopPolicy(asyncio.DefaultEventLoopPolicy):
-    _loop_factory = _AbandonableLoop
-
-
-@contextlib.contextmanager
-def _failing_quietly():
-    """While orbax saves: a failed save is only the exception it raises (reported by
-    :class:`CheckpointWriteError`), without orbax's ERROR log and traceback of the failed writer
-    thread, or a "RuntimeError: Event loop is closed" traceback per array write still in flight
-    (each lands on a loop orbax has closed; its loops here are :class:`_AbandonableLoop`)."""
-    policy = asyncio.get_event_loop_policy()
-    asyncio.set_event_loop_policy(_AbandonableLoopPolicy())
-    try:
-        with _quiet_orbax(_logging.CRITICAL):
-            yield
-    finally:
-        asyncio.set_event_loop_policy(policy)
-
-
 class Checkpointer:
     """The checkpoints of one run in ``directory``, the latest ``keep`` kept; a context manager."""
 
@@ -203,7 +160,7 @@ class Checkpointer:
             create=not multiprocessing,
             **multiprocessing,
         )
-        with _quiet_orbax():
+        with quiet_orbax():
             self._manager = ocp.CheckpointManager(self.directory, options=options, **items)
         _remove_unfinished(self.directory)  # of a crashed or failed save (never listed as steps)
 
@@ -214,13 +171,13 @@ class Checkpointer:
         self.close()
 
     def close(self) -> None:
-        with _quiet_orbax():
+        with quiet_orbax():
             self._manager.close()
 
     @property
     def steps(self) -> list[int]:
         """Completed (finalised) steps on disk, ascending."""
-        with _quiet_orbax():
+        with quiet_orbax():
             self._manager.reload()
             return sorted(self._manager.all_steps())
 
@@ -257,7 +214,7 @@ class Checkpointer:
         """Write the arrays ``flat`` and the metadata ``meta`` as step ``step`` (one orbax save)."""
         ocp = self._ocp
         threads_before = set(threading.enumerate())
-        with _failing_quietly():
+        with failing_quietly():
             try:
                 self._manager.reload()
                 if step in self._manager.all_steps():
@@ -294,7 +251,7 @@ class Checkpointer:
             raise CheckpointError(f"no complete checkpoint at step {step} in {self.directory} "
                                   f"(complete steps: {self.steps})")
         try:
-            with _quiet_orbax():
+            with quiet_orbax():
                 meta = self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
         except Exception as e:  # noqa: BLE001 - any read/parse failure means the same to a user
             raise CheckpointError(f"checkpoint {path} is damaged: its metadata cannot be read "
@@ -329,7 +286,7 @@ class Checkpointer:
         abstract = {f"leaf_{i:05d}": jax.ShapeDtypeStruct(tuple(e["shape"]), np.dtype(e["dtype"]))
                     for i, e in enumerate(expected)}
         try:
-            with _quiet_orbax():
+            with quiet_orbax():
                 restored = self._manager.restore(
                     step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))["state"]
             leaves = [np.asarray(restored[f"leaf_{i:05d}"]) for i in range(len(expected))]

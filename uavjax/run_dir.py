@@ -152,4 +152,17 @@ def normalise_seeds(seeds: int | Sequence[int]) -> tuple[int, ...]:
     return out
 
 
-__all__ = ["OutputError", "check_output_dir", "checkpoint_dir", "check_run_dir", "normalise_seeds", "process_seeds", "prepare_run_dir"]
+def run_axis(config: TrainConfig, seeds: Sequence[int], grid: Grid | None) -> list[tuple[str | None, TrainConfig, int]]:
+    """``(run id, config, seed)`` of every run of the run axis, points × seeds (point-major)."""
+    if grid is None:
+        return [(None, config, s) for s in seeds]
+    return [(rid, c, s) for rid, c in zip(grid.run_ids, grid.configs(config)) for s in seeds]
+
+
+def seed_dir_of(run_dir: Path, run_id: str | None, seed: int) -> Path:
+    """A run's output directory: ``run_dir/[<run id>/]seed_<seed>``."""
+    return run_dir / (run_id or "") / f"seed_{seed}"
+
+
+__all__ = ["OutputError", "check_output_dir", "checkpoint_dir", "check_run_dir", "normalise_seeds",
+           "prepare_run_dir", "process_seeds", "run_axis", "seed_dir_of"]

@@ -35,7 +35,7 @@ from uavjax.policy import load_policy, save_policy
 from uavjax.processes import ProcessShare
 from uavjax.programs import Programs, clear_cache, program_entry
 from uavjax.run_dir import (OutputError, check_output_dir, check_run_dir, checkpoint_dir, normalise_seeds,
-                            prepare_run_dir, process_seeds)
+                            prepare_run_dir, process_seeds, run_axis, seed_dir_of)
 from uavjax.run_logs import (EVAL_FIELDS, append, complete_logs, empty_logs, write_bc_loss_csv,
                              write_round_csv)
 from uavjax.tensorboard_events import EventsWriteError, Run, RunEvents, events_dir
@@ -69,19 +69,7 @@ class TrainingResult:
 
     def runs(self) -> list[tuple[str | None, TrainConfig, int]]:
         """``(run id, config, seed)`` of every run of the run axis (run id ``None`` without a grid)."""
-        return _runs(self.config, self.seeds, self.grid)
-
-
-def _runs(config: TrainConfig, seeds: Sequence[int], grid: Grid | None) -> list[tuple[str | None, TrainConfig, int]]:
-    """``(run id, config, seed)`` of every run of the run axis, points × seeds (point-major)."""
-    if grid is None:
-        return [(None, config, s) for s in seeds]
-    return [(rid, c, s) for rid, c in zip(grid.run_ids, grid.configs(config)) for s in seeds]
-
-
-def _seed_dir(run_dir: Path, run_id: str | None, seed: int) -> Path:
-    """A run's output directory: ``run_dir/[<run id>/]seed_<seed>``."""
-    return run_dir / (run_id or "") / f"seed_{seed}"
+        return run_axis(self.config, self.seeds, self.grid)
 
 
 def seed_keys(seeds: Sequence[int]) -> jax.Array:
@@ -177,7 +165,7 @@ def run_training(config: TrainConfig, seeds: int | Sequence[int], out_dir: str |
     run_seeds = [s for _ in range(S // len(seeds)) for s in seeds]
     labels = None if grid is None else [f"{rid} seed {s}" for rid in grid.run_ids for s in seeds]
     events = RunEvents([Run(events_dir(run_dir, rid, s), c, s, rid)
-                        for rid, c, s in _runs(config, seeds, grid)] if tensorboard else [])
+                        for rid, c, s in run_axis(config, seeds, grid)] if tensorboard else [])
 
     with open_checkpointer(ckpt_dir, keep=keep_checkpoints) as ckpt:
         prepare_run_dir(ckpt, run_dir, config, seeds, expert_sha, resume=resume, overwrite=overwrite,
@@ -366,7 +354,7 @@ def _write_outputs(result: TrainingResult, programs: Programs, expert_sha: str |
     points = [None] * len(result.seeds) if result.grid is None else [
         p for p in result.grid.points for _ in result.seeds]
     for i, ((run_id, config, seed), point) in enumerate(zip(result.runs(), points)):
-        seed_dir = _seed_dir(result.run_dir, run_id, seed)
+        seed_dir = seed_dir_of(result.run_dir, run_id, seed)
         seed_dir.mkdir(parents=True, exist_ok=True)
         params = jax.tree.map(lambda x: x[i], actor)
         grid_meta = {} if point is None else {"grid": point, "run_id": run_id}
