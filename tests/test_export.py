@@ -206,3 +206,27 @@ def test_command_line_errors_are_one_line(exported, tmp_path, capsys, argv, mess
         code = export_main(argv)
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.startswith("error: ") and message in err and "\n" not in err
+
+
+@pytest.mark.parametrize("fmt, failing", [("onnx", "x.onnx"), ("stablehlo", "x.stablehlo.json"),
+                                          ("c", "uavjax_policy.c")])
+def test_a_full_disk_is_one_line_naming_the_file(exported, tmp_path, capsys, monkeypatch, fmt, failing):
+    import errno
+
+    from uavjax import io
+
+    real = io.atomic_write
+
+    def write(path, data):
+        if path.name == failing:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(path, data)
+
+    monkeypatch.setattr(io, "atomic_write", write)
+    seed = str(exported["quadrotor_td3"]["policy"].path.parent)
+    out = tmp_path / ("x" if fmt == "c" else f"x.{fmt}")
+    assert export_main([seed, "--format", fmt, "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: writing {tmp_path}") and f"{failing} failed (OSError: No space left" in err
+    assert "\n" not in err and "no partial file is left" in err
+    assert not [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp")]

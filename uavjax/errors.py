@@ -10,4 +10,8 @@ class UsageError(ValueError):
     """A command-line or study argument that is not allowed; printed as one line ``error: ...``, exit 2."""
 
 
-__all__ = ["ConfigError", "UsageError"]
+class ExportWriteError(OSError):
+    """An export file could not be written; the message names it and what is left as it was."""
+
+
+__all__ = ["ConfigError", "ExportWriteError", "UsageError"]

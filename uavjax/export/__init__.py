@@ -14,16 +14,22 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+
 FORMATS = ("onnx", "stablehlo", "c")
 
 
 def export(policy, format: str, out) -> list[Path]:
     """Write ``policy`` (a :class:`uavjax.policy.Policy`) in ``format`` to ``out`` (a file; for ``c``
-    a folder) and the sidecar ``<out>.json``; the paths written, the sidecar last."""
-    from uavjax.export import common
-    from uavjax.io import write_json
+    a folder) and the sidecar ``<out>.json``; the paths written, the sidecar last. A failed write
+    (full or read-only disk) is an :class:`~uavjax.errors.ExportWriteError` naming the file."""
+    if format not in FORMATS:
+        raise ValueError(f"format {format!r} is invalid: allowed one of {FORMATS}")
+    return _export(policy, format, Path(out))
 
-    out = Path(out)
+
+def _export(policy, format: str, out: Path) -> list[Path]:
+    from uavjax.export import common
+
     if format == "onnx":
         from uavjax.export.onnx_export import export_onnx
 
@@ -37,8 +43,8 @@ def export(policy, format: str, out) -> list[Path]:
 
         files = export_c(policy, out)
         meta = common.metadata(policy, "c", [os.path.relpath(f, out.parent) for f in files])
-        return [*files, write_json(common.sidecar_path(out), meta)]
-    raise ValueError(f"format {format!r} is invalid: allowed one of {FORMATS}")
+        return [*files, common.write_sidecar(out, meta)]
+    raise AssertionError(format)
 
 
 __all__ = ["FORMATS", "export"]

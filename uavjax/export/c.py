@@ -371,14 +371,14 @@ const char {PREFIX}_params_sha256[65] = {MACRO}_PARAMS_SHA256;
 def export_c(policy, out: Path) -> list[Path]:
     """Write ``<out>/uavjax_policy.h`` and ``<out>/uavjax_policy.c`` for ``policy`` (a
     :class:`uavjax.policy.Policy`, MLP or LSTM actor, any task); returns the two paths."""
-    from uavjax.io import atomic_write
+    from uavjax.export.common import write_file
 
     actor = actor_weights(policy)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     header, source = out / HEADER, out / SOURCE
-    atomic_write(header, _header(policy, actor))
-    atomic_write(source, _source(policy, actor))
+    write_file(header, _header(policy, actor))
+    write_file(source, _source(policy, actor))
     return [header, source]
 
 

@@ -154,3 +154,28 @@ def sidecar_path(out: Path) -> Path:
     """``<out>.json`` beside the exported file."""
     out = Path(out)
     return out.with_name(out.name + ".json")
+
+
+def write_file(path: Path, data: bytes | str) -> Path:
+    """``path`` replaced whole by ``data`` (:func:`uavjax.io.atomic_write`); a failed write is an
+    :class:`~uavjax.errors.ExportWriteError` naming it."""
+    from uavjax.errors import ExportWriteError
+    from uavjax.io import atomic_write
+
+    try:
+        return atomic_write(path, data)
+    except OSError as e:
+        raise ExportWriteError(
+            f"writing {path} failed ({type(e).__name__}: {e.strerror or e}); every file is written "
+            "whole or not at all, so no partial file is left and what was at that path is as it was") from e
+
+
+def write_sidecar(out: Path, meta: dict) -> Path:
+    """The sidecar ``<out>.json`` of an export (:func:`write_file`)."""
+    import json
+
+    from uavjax.io import to_jsonable
+
+    path = sidecar_path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_file(path, json.dumps(to_jsonable(meta), indent=1))

@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from uavjax.export import common
-from uavjax.io import atomic_write, write_json
 
 OPSET = 17
 IR_VERSION = 8
@@ -199,6 +198,6 @@ def export_onnx(policy, out: Path) -> list[Path]:
     out.parent.mkdir(parents=True, exist_ok=True)
     model = build_model(policy)
     onnx.checker.check_model(model, full_check=True)
-    atomic_write(out, model.SerializeToString())
+    common.write_file(out, model.SerializeToString())
     meta = common.metadata(policy, "onnx", [out.name]) | {"opset": OPSET}
-    return [out, write_json(common.sidecar_path(out), meta)]
+    return [out, common.write_sidecar(out, meta)]

@@ -13,7 +13,6 @@ from pathlib import Path
 import jax
 
 from uavjax.export import common
-from uavjax.io import atomic_write, write_json
 
 PLATFORMS = ("cpu", "cuda")
 """Lowered for both: the same file runs on a CPU host and on an NVIDIA GPU."""
@@ -31,11 +30,11 @@ def export_stablehlo(policy, out: Path, platforms: tuple[str, ...] = PLATFORMS) 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     exported = exported_step(policy, platforms)
-    atomic_write(out, bytes(exported.serialize()))
+    common.write_file(out, bytes(exported.serialize()))
     meta = common.metadata(policy, "stablehlo", [out.name]) | {
         "platforms": list(exported.platforms),
         "calling_convention_version": exported.calling_convention_version}
-    return [out, write_json(common.sidecar_path(out), meta)]
+    return [out, common.write_sidecar(out, meta)]
 
 
 def load_stablehlo(path: Path) -> jax.export.Exported:
