@@ -235,17 +235,17 @@ def test_quadrotor_study_verdicts_and_report():
     lee = {r: [s(0.010)] for r in refs}
     good = {**{r: [s(0.005), s(0.006)] for r in refs}, "figure8_slow": [s(0.0119), s(0.012)]}
     bad = {**good, "figure8_agile": [s(0.005), s(0.004, crashes=1)]}
-    scores = {c: {"Lee (re-tuned gains)": lee, "Lee (firmware gains)": lee, "good": good, "bad": bad}
+    scores = {c: {**{label: lee for label in study.LEE_ROWS}, "good": good, "bad": bad}
               for c in ("nominal", "randomized")}
     verdict = study.acceptance(scores)
     assert all(verdict["good"].values())  # 0.012 <= 1.2 x 0.010 on the slow one
     assert not verdict["bad"]["nominal: agile < Lee"] and verdict["bad"]["nominal: slow <= 1.2 x Lee"]
     args = study.Args(seeds=2)
-    data = {"args": study.args_dict(args), "scores": scores, "acceptance": {"Lee (re-tuned gains)": verdict},
+    data = {"args": study.args_dict(args), "scores": scores, "acceptance": {"Lee (re-tuned gains, observation)": verdict},
             "runs": {"nominal": {"td3_bc": {"dirs": ["a", "b"], "timing": {"compile": 1, "run": 2}}}}}
     text = render(data)
     assert "| good | 5.50 (6.00) |" in text and "**1/2 crashed**" in text
-    assert "- bad against Lee (re-tuned gains): NOT met: nominal: agile < Lee" in text
+    assert "- bad against Lee (re-tuned gains, observation): NOT met: nominal: agile < Lee" in text
     assert study.train_config(args, "randomized", "td3_bc").env.mass_spread == 0.1
     with pytest.raises(ValueError, match="vehicles"):
         study.train_env(args, "heavy")

@@ -236,6 +236,16 @@ def score(args: Args, runs: dict, log) -> dict:
     return score_policies(dirs, args.eval_steps, args.eval_episodes, log)
 
 
+LEE_ROWS: dict[str, tuple[str, str]] = {
+    "Lee (firmware gains, oracle)": ("firmware", "oracle"),
+    "Lee (firmware gains, observation)": ("firmware", "observation"),
+    "Lee (re-tuned gains, oracle)": ("re-tuned", "oracle"),
+    "Lee (re-tuned gains, observation)": ("re-tuned", "observation"),
+}
+"""Lee's rows, ``label: (gains, mode)``: the oracle reads the reference's exact acceleration and jerk
+(as the firmware reads its setpoint), the observation mode estimates them from the preview."""
+
+
 def score_policies(dirs: dict, eval_steps: int = 1000, eval_episodes: int = 16, log=print) -> dict:
     """Lee with both gain sets and the saved policies ``{row label: [policy or seed dir, ...]}`` on
     every evaluation reference, nominal (1 episode) and randomised vehicle (``eval_episodes``, the
@@ -249,8 +259,11 @@ def score_policies(dirs: dict, eval_steps: int = 1000, eval_episodes: int = 16, 
     from uavjax.quadrotor_control import FIRMWARE_GAINS, TUNED_GAINS, lee_controller
 
     refs = qref.evaluation_references()
-    rows = {"Lee (firmware gains)": [lambda env: (lambda r: lee_controller(env, "observation", FIRMWARE_GAINS))],
-            "Lee (re-tuned gains)": [lambda env: (lambda r: lee_controller(env, "observation", TUNED_GAINS))]}
+    gains = {"firmware": FIRMWARE_GAINS, "re-tuned": TUNED_GAINS}
+    rows = {}
+    for label, (name, mode) in LEE_ROWS.items():
+        rows[label] = [lambda env, g=gains[name], m=mode: (
+            lambda r: lee_controller(env, m, g, reference=r if m == "oracle" else None))]
     bases = set()
     for label, paths in dirs.items():
         policies = [uavjax.load_policy(d) for d in paths]
@@ -274,7 +287,7 @@ def score_policies(dirs: dict, eval_steps: int = 1000, eval_episodes: int = 16, 
     return out
 
 
-def acceptance(scores: dict, lee: str = "Lee (re-tuned gains)") -> dict:
+def acceptance(scores: dict, lee: str = "Lee (re-tuned gains, observation)") -> dict:
     """Per trained row: whether every seed's overall RMSE is below ``lee``'s on the agile figure-8
     (nominal and randomised, no crash) and within 1.2x of it on the slow one."""
     out = {}
@@ -300,7 +313,7 @@ def run(args: Args, out: Path, *, resume: bool = True, overwrite: bool = False, 
     scores = score(args, runs, log)
     data = json.loads(json.dumps({
         "args": args_dict(args), "runs": runs, "scores": scores,
-        "acceptance": {lee: acceptance(scores, lee) for lee in ("Lee (firmware gains)", "Lee (re-tuned gains)")},
+        "acceptance": {lee: acceptance(scores, lee) for lee in LEE_ROWS},
         "configs": {v: {a: train_config(args, v, a).to_dict() for a in args.algorithms} for v in args.vehicles},
     }, default=str))
     from experiments.studies.quadrotor_report import figure, render

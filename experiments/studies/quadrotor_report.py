@@ -17,8 +17,8 @@ def _cell(summaries: list[dict]) -> str:
     episodes = sum(s["episodes"] for s in summaries)
     finite = [v for v in values if v == v]
     if not finite:
-        text = "crashed"
-    elif len(values) == 1:
+        return f"**{crashes}/{episodes} crashed**"
+    if len(values) == 1:
         text = _mm(finite[0])
     else:
         text = f"{_mm(sum(finite) / len(finite))} ({_mm(max(finite))})"
@@ -111,7 +111,7 @@ def figure(args, runs: dict, path: Path) -> None:
     env = QuadrotorEnv(policy.env_config.evaluation_config().with_reference("figure8_agile")
                        .replace(episode_steps=args.eval_steps))
     flights = {f"{algorithm} ({vehicle}-trained, seed 0)": policy.functional(),
-               "Lee (re-tuned gains)": lee_controller(env, "observation", TUNED_GAINS)}
+               "Lee (re-tuned gains, observation)": lee_controller(env, "observation", TUNED_GAINS)}
     fig, (ax_track, ax_err) = plt.subplots(1, 2, figsize=(11, 4.2))
     for i, (label, (init, apply)) in enumerate(flights.items()):
         ep = jax.device_get(jax.jit(lambda k, init=init, apply=apply: qe.rollout(env, init, apply, k))(
