@@ -320,3 +320,14 @@ def test_dagger_relabels_the_students_states_with_lee():
                                    jax.random.PRNGKey(1), 2, expert_share=0.0)
     assert crashed.all()
     assert np.all(np.asarray(bad.observations[:, -1]) == np.asarray(bad.observations[:, -2]))
+
+
+def test_the_saved_evaluation_holds_a_crashed_vehicle_as_the_chunk_evaluations_do(tmp_path):
+    # A 2 cm error bound: the untrained actor's evaluation episode ends early, after which both the
+    # chunk evaluation and metrics.json hold the state (a free-falling vehicle would add metres).
+    env = ENV.replace(max_position_error=0.02, episode_steps=60)
+    config = presets.load(algorithm="td3", env=env, **{**TINY, "actor_init_scale": 0.5})
+    result = run_training(config, [0], tmp_path, progress=False)
+    final = result.metrics[0]["evaluation"]["position"]["mae"]["overall"]
+    assert final == pytest.approx(result.logs["eval"]["position_mae"][0][-1], rel=1e-5)
+    assert final < 0.1

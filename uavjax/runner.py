@@ -107,10 +107,11 @@ def _policy_evaluator(programs: Programs, policy):
     """One jitted deterministic evaluation for every policy of this config (parameters as input)."""
     if programs.evaluate_policy is None:
         env = programs.trainer.eval_env
+        hold = task_of(policy.config.env).can_terminate  # the end-of-episode rule of the chunk evaluations
 
         def run(params):
             init, apply = policy.functional(params)
-            episode = evaluation.rollout(env, init, apply, jax.random.PRNGKey(0))
+            episode = evaluation.rollout(env, init, apply, jax.random.PRNGKey(0), hold_after_done=hold)
             return evaluation.episode_metrics(episode)
 
         programs.evaluate_policy = jax.jit(run)
