@@ -122,7 +122,7 @@ def executed_counts(round_logs) -> dict[str, list[int]]:
             for name in ("critic_updates", "actor_updates")}
 
 
-class _ChunkProgram:
+class ChunkProgram:
     """One config at one seed count: compiled chunk, its state and the chunk counter."""
 
     def __init__(self, config, num_seeds: int, trainer, init: InitialStates):
@@ -195,7 +195,7 @@ class _ChunkProgram:
         }
 
 
-def run_group(programs: Sequence[_ChunkProgram], timed_chunks: int, warmup_chunks: int = 1,
+def run_group(programs: Sequence[ChunkProgram], timed_chunks: int, warmup_chunks: int = 1,
               collect_only: bool = False) -> list[dict]:
     """Warm every program up, then time ``timed_chunks`` chunks of each, interleaved (with
     ``collect_only``, each timed chunk is followed by a timed collection-only chunk).
@@ -231,11 +231,11 @@ def bench_chunks(config, seeds: Sequence[int] = (1,), timed_chunks: int = 2, exp
 
     trainer = make_train(config)
     init = InitialStates(trainer, expert)
-    programs = [_ChunkProgram(config, s, trainer, init) for s in seeds]
+    programs = [ChunkProgram(config, s, trainer, init) for s in seeds]
     return run_group(programs, timed_chunks, warmup_chunks, collect_only)
 
 
-class _PretrainProgram:
+class PretrainProgram:
     """Phase-1 BC of one config at one seed count: compiled ``pretrain`` and its state."""
 
     def __init__(self, config, num_seeds: int, trainer, init: InitialStates):

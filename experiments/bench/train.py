@@ -43,8 +43,9 @@ import sys
 import time
 from typing import Any, Literal, Optional, Sequence
 
-from experiments.bench.chunks import (DEFAULT_ALGORITHMS, InitialStates, _ChunkProgram, _PretrainProgram,
+from experiments.bench.chunks import (DEFAULT_ALGORITHMS, ChunkProgram, InitialStates, PretrainProgram,
                                       bench_config, chunk_counts, expert_for)
+from uavjax.config import ALGORITHM_TRAITS
 
 # -- reporting ------------------------------------------------------------------------------------
 def load_line() -> str:
@@ -72,7 +73,7 @@ def _by(results: list[dict], seeds: int) -> dict | None:
 
 
 def _label(r: dict) -> str:
-    lstm = "lstm" in r["algorithm"]
+    lstm = ALGORITHM_TRAITS[r["algorithm"]].lstm_actor
     return r["algorithm"] + (f" ({r['critic_input']})" if lstm else "")
 
 
@@ -159,13 +160,13 @@ def run(args: Options) -> int:
     # ran minutes apart at most, under the same drifting machine load.
     from uavjax.trainer import make_train
 
-    groups: dict[str, list[_ChunkProgram]] = {}
+    groups: dict[str, list[ChunkProgram]] = {}
     configs: dict[str, Any] = {}
     init_compile: dict[str, float] = {}
-    pretrains: list[_PretrainProgram] = []
+    pretrains: list[PretrainProgram] = []
     experts_cache: dict[bool, Any] = {}
     for algorithm in args.algorithms:
-        lstm = {"window": args.lstm_window} if args.lstm_window and "lstm" in algorithm else {}
+        lstm = {"window": args.lstm_window} if args.lstm_window and ALGORITHM_TRAITS[algorithm].lstm_actor else {}
         config = bench_config(algorithm, rounds, bc_steps=bc_steps, **lstm)
         if config.uses_bc not in experts_cache:
             experts_cache[config.uses_bc] = expert_for(config, args.expert_episodes)
@@ -178,9 +179,9 @@ def run(args: Options) -> int:
             trainer = make_train(cfg)
             init = InitialStates(trainer, expert)
             init_compile[name] = init.compile_s
-            groups[name] = [_ChunkProgram(cfg, s, trainer, init) for s in seeds]
+            groups[name] = [ChunkProgram(cfg, s, trainer, init) for s in seeds]
             if cfg.uses_bc:
-                pretrains += [_PretrainProgram(cfg, s, trainer, init) for s in seeds]
+                pretrains += [PretrainProgram(cfg, s, trainer, init) for s in seeds]
         print(f"<!-- compiled {algorithm} at {time.perf_counter() - start:.0f} s; "
               f"load `{load_line()}` -->", flush=True)
     programs = [p for g in groups.values() for p in g]
