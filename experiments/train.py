@@ -63,6 +63,7 @@ from uavjax.errors import UsageError
 from uavjax.validation import is_integer
 
 EXPERT_FILE = "expert_pd.npz"
+RECOVERY_OVERLAY = "recovery"
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -80,9 +81,11 @@ class Options:
     """number of seeds, trained side by side in one program"""
     first_seed: int = 0
     """seeds are first_seed … first_seed + seeds - 1"""
-    task: Literal["paper", "quadrotor", "quadrotor_randomized"] = "paper"
-    """the task: the paper's UAV (its fields as --env.FIELD) or the rigid-body quadrotor, nominal or
-    with the randomised vehicle and force noise (its fields as --quadrotor.FIELD; docs/quadrotor.md)"""
+    task: Literal["paper", "quadrotor", "quadrotor_randomized", "quadrotor_recovery"] = "paper"
+    """the task: the paper's UAV (its fields as --env.FIELD) or the rigid-body quadrotor, nominal,
+    with the randomised vehicle and force noise, or recovering to hover from tumbling starts (its
+    fields as --quadrotor.FIELD; docs/quadrotor.md; recovery applies the overlay 'recovery' first and
+    prints each seed's success rate on 1000 fixed starts)"""
     expert: Optional[str] = None
     """expert data for td3_bc / td3_lstm_bc: a controller to collect them with (paper task: 'pd', the
     observation-only PD, the default; 'pd_linear'; 'pd_weak'; quadrotor: 'lee', Lee's controller with
@@ -147,11 +150,13 @@ def build_config(options: Options) -> TrainConfig:
     fields = {k: v for k, v in dataclasses.asdict(options.config).items() if v is not None}
     env = fields.pop("env")
     quad = given(options.quadrotor, "--quadrotor.")
-    load = lambda env: presets.load(options.algorithm, env=env, overlays=options.overlay, **fields)  # noqa: E731
+    overlays = (RECOVERY_OVERLAY, *options.overlay) if options.task == "quadrotor_recovery" \
+        else options.overlay
+    load = lambda env: presets.load(options.algorithm, env=env, overlays=overlays, **fields)  # noqa: E731
     if options.task == "paper":
         if quad:
             raise UsageError(f"--quadrotor.{sorted(quad)[0].replace('_', '-')} needs --task quadrotor "
-                             "(or quadrotor_randomized)")
+                             "(or quadrotor_randomized, quadrotor_recovery)")
         env["trajectory_params"] = parse_trajectory_params(env["trajectory_params"])
         return load(EnvConfig(**env))
     changed = sorted(k for k, v in env.items() if v != getattr(EnvOptions(), k))
@@ -297,6 +302,8 @@ def train(options: Options) -> int:
         since = f", from {start['position_mae']:.4f} after cloning" if start else ""
         who = f"seed {seed}" if run_id is None else f"{run_id} seed {seed}"
         print(f"{who}: position MAE {mae:.4f} (overall, training task{since})  {seed_dir}")
+    if options.task == "quadrotor_recovery":
+        print_recovery_scores(config, result)
     if grid is not None and ranked.ranking:
         best = ranked.ranking[0]
         print(f"best of {len(grid)} grid points: {best['run_id']} (mean position MAE "
@@ -319,6 +326,21 @@ def train(options: Options) -> int:
         print(f"all {process.count} processes: " + ", ".join(
             f"seed {m['seed']} {m['evaluation']['position']['mae']['overall']:.4f}" for m in every))
     return 0
+
+
+def print_recovery_scores(config: TrainConfig, result) -> None:
+    """Each seed's success on 1000 fixed recovery starts (``uavjax.quadrotor_recovery``, seed 0)."""
+    from uavjax.envs.quadrotor import QuadrotorEnv
+    from uavjax.policy import load_policy
+    from uavjax.quadrotor_recovery import recovery_score
+
+    env = QuadrotorEnv(config.env)
+    for (run_id, _, seed), seed_dir in zip(result.runs(), result.seed_dirs):
+        score = recovery_score(env, *load_policy(seed_dir).functional())
+        who = f"seed {seed}" if run_id is None else f"{run_id} seed {seed}"
+        print(f"{who}: recovery success {score['success_rate']:.3f} on {score['episodes']} starts, "
+              f"{score['crashes']} crashes, median time to success "
+              f"{score['time_to_success']['median']:.2f} s")
 
 
 def _join_cluster(options: Options) -> None:

@@ -29,7 +29,7 @@ from brax.envs.base import Env, State
 from uavjax.envs import quadrotor_dynamics as qd
 from uavjax.envs import quadrotor_references as qref
 from uavjax.envs.references import sincos
-from uavjax.envs.quadrotor_config import RANDOMIZED_OVERRIDES, QuadrotorConfig
+from uavjax.envs.quadrotor_config import RANDOMIZED_OVERRIDES, RECOVERY_OVERRIDES, QuadrotorConfig
 from uavjax.envs.uav_env import compute_once
 
 ACTION_SIZE = 4
@@ -328,6 +328,14 @@ class QuadrotorEnv(Env):
             v = v + cfg.initial_velocity_range * u[1]
             q = _quaternion_product(q, _rotation_vector_quaternion(cfg.initial_tilt_range * u[2]))
             omega = omega + cfg.initial_rate_range * u[3]
+        elif cfg.initial_state == "recovery":
+            box_key, ball_key = jax.random.split(rng)
+            u = jax.random.uniform(box_key, (3, 3), minval=-1.0, maxval=1.0)
+            p = p + cfg.initial_position_range * u[0]
+            v = v + cfg.initial_velocity_range * u[1]
+            omega = omega + cfg.initial_rate_range * u[2]
+            q = _quaternion_product(q, _rotation_vector_quaternion(
+                cfg.initial_tilt_range * uniform_ball(ball_key)))
         thrust = jnp.minimum(params.mass * accel / qd.NUM_MOTORS, params.max_thrust)
         return qd.QuadState.create(position=p, velocity=v, quaternion=q, body_rate=omega, thrust=thrust)
 
@@ -349,6 +357,14 @@ class QuadrotorEnv(Env):
         thrust = jnp.concatenate([x[None] for x in y[13:17]]) if self.config.privileged_observation \
             else None
         return jnp.concatenate(parts + self._privileged(thrust, params, force), axis=-1)
+
+
+def uniform_ball(rng: jax.Array) -> jax.Array:
+    """A point drawn uniformly in the unit ball of R³: a Gaussian's direction times ``U^(1/3)``."""
+    direction_key, radius_key = jax.random.split(rng)
+    n = jax.random.normal(direction_key, (3,), jnp.float32)
+    radius = jax.random.uniform(radius_key, (), jnp.float32) ** (1.0 / 3.0)
+    return radius * n / jnp.maximum(jnp.linalg.norm(n), 1e-12)
 
 
 def _target_components(reference: qref.Harmonic, basis, t, preview_times):
@@ -374,9 +390,11 @@ def _target_components(reference: qref.Harmonic, basis, t, preview_times):
 QUADROTOR_PRESETS: dict[str, QuadrotorConfig] = {
     "quadrotor": QuadrotorConfig(),
     "quadrotor_randomized": QuadrotorConfig(**RANDOMIZED_OVERRIDES),
+    "quadrotor_recovery": QuadrotorConfig(**RECOVERY_OVERRIDES),
 }
 """``quadrotor``: nominal Crazyflie, figure-8 of period 4 s, 10 s episodes. ``quadrotor_randomized``:
-the same with the parameter spreads and the noise force of ``RANDOMIZED_OVERRIDES``."""
+the same with the parameter spreads and the noise force of ``RANDOMIZED_OVERRIDES``.
+``quadrotor_recovery``: recovery to hover from ``RECOVERY_OVERRIDES``' starts, 5 s episodes."""
 
 
 def make_quadrotor_env(name: str = "quadrotor", **overrides: Any) -> QuadrotorEnv:
@@ -389,4 +407,4 @@ def make_quadrotor_env(name: str = "quadrotor", **overrides: Any) -> QuadrotorEn
 __all__ = ["ACTION_SIZE", "BASE_OBSERVATION_LAYOUT", "PREVIEW_START", "PRIVILEGED_LAYOUT",
            "PRIVILEGED_SIZE", "QUADROTOR_PRESETS", "QuadrotorEnv", "actor_observation_size",
            "flat_attitude", "hover_command", "make_quadrotor_env", "observation_layout",
-           "observation_scale"]
+           "observation_scale", "uniform_ball"]

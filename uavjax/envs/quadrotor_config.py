@@ -10,7 +10,7 @@ from uavjax.envs import quadrotor_references as qref
 from uavjax.errors import ConfigError
 from uavjax.validation import PARAMETER_PAIRS, parameter_pairs
 
-INITIAL_STATES: tuple[str, ...] = ("reference", "rest", "random")
+INITIAL_STATES: tuple[str, ...] = ("reference", "rest", "random", "recovery")
 REFERENCE_DISTRIBUTIONS: tuple[str, ...] = ("none", "train")
 
 
@@ -44,8 +44,11 @@ class QuadrotorConfig:
         ``d' = ρ d + σ √(1 - ρ²) ε``, ``ρ = exp(-dt / force_noise_correlation_time)``.
       force_noise_correlation_time: s, ≥ 0 (0: white noise).
       initial_state: ``"reference"`` (on it, with the attitude and rates its acceleration and jerk
-        need), ``"rest"`` (hovering at its start) or ``"random"`` (``"reference"`` perturbed).
-      initial_position_range … initial_rate_range: the ``"random"`` half-widths (m, m/s, rad, rad/s).
+        need), ``"rest"`` (hovering at its start), ``"random"`` (``"reference"`` perturbed) or
+        ``"recovery"`` (``"reference"`` perturbed, the attitude by a rotation vector drawn uniformly
+        in the ball of radius ``initial_tilt_range``: the tilt never exceeds it).
+      initial_position_range … initial_rate_range: the ``"random"``/``"recovery"`` half-widths per
+        axis (m, m/s, rad, rad/s; ``"random"`` draws each rotation-vector component in ±tilt range).
       position_weight … action_rate_weight: weights of the cost ``|e_p|²``, ``|e_v|²``,
         ``1 - b₃·b̂₃,ref``, ``1 - cos ψ``, ``|u_t - u_{t-1}|²`` after the step (``reward = -cost``).
       termination_penalty: subtracted from the reward of a terminating step.
@@ -249,5 +252,13 @@ RANDOMIZED_OVERRIDES: dict[str, Any] = dict(
 τ_m ±30 %, and an Ornstein–Uhlenbeck force of std 6 mN (2 % of the weight) per axis with a 0.5 s
 correlation time."""
 
+RECOVERY_OVERRIDES: dict[str, Any] = dict(
+    trajectory="hover", episode_steps=500, initial_state="recovery", initial_position_range=0.5,
+    initial_velocity_range=1.0, initial_tilt_range=math.radians(60.0), initial_rate_range=2.0,
+    max_position_error=2.0)
+"""The ``quadrotor_recovery`` preset (Learning to Fly's task): hold the hover point (0, 0, 1) m for
+5 s from a start offset per axis by up to 0.5 m and 1 m/s, tilted by a rotation of up to 60° and
+spinning at up to 2 rad/s per axis; terminated 2 m away (the offsets alone reach 0.87 m)."""
+
 __all__ = ["FORCE_FIELDS", "INITIAL_STATES", "QuadrotorConfig", "RANDOMIZATION_FIELDS",
-           "RANDOMIZED_OVERRIDES", "REFERENCE_DISTRIBUTIONS"]
+           "RANDOMIZED_OVERRIDES", "RECOVERY_OVERRIDES", "REFERENCE_DISTRIBUTIONS"]
