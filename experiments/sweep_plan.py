@@ -245,37 +245,37 @@ def make_plan(options, argv: list[str] | None = None) -> Plan:
 
 
 # -- helpers --------------------------------------------------------------------------------------
-def _jsonable(obj: Any) -> Any:
+def jsonable(obj: Any) -> Any:
     return json.loads(json.dumps(obj, default=str))
 
 
-def _normal_train_config(d: dict) -> dict:
+def normal_train_config(d: dict) -> dict:
     """A stored TrainConfig dict as the current code writes it (fields added since take their
     defaults); raises if it no longer fits."""
-    return _jsonable(TrainConfig.from_dict(d).to_dict())
+    return jsonable(TrainConfig.from_dict(d).to_dict())
 
 
 def _normal_config(d: dict) -> dict:
     """A stored ``config.json`` as the current code writes it."""
     return {**d, "train_env": EnvConfig.from_dict(d["train_env"]).to_dict(),
-            "train_configs": {a: _normal_train_config(c) for a, c in d["train_configs"].items()},
+            "train_configs": {a: normal_train_config(c) for a, c in d["train_configs"].items()},
             "conditions": [normal_condition(c) for c in d["conditions"]]}
 
 
-def _same(old: dict | None, current: dict, normalise) -> bool:
+def same_inputs(old: dict | None, current: dict, normalise) -> bool:
     if not isinstance(old, dict):
         return False
     try:
-        return _jsonable(normalise(old)) == _jsonable(current)
+        return jsonable(normalise(old)) == jsonable(current)
     except (KeyError, TypeError, ValueError):
         return False
 
 
-def _check_config(plan: Plan, resume: bool) -> None:
+def check_config(plan: Plan, resume: bool) -> None:
     path = plan.out / "config.json"
-    current = _jsonable(plan.config_dict())
+    current = jsonable(plan.config_dict())
     old = read_json(path)
-    same = old is not None and _same(old, current, _normal_config)
+    same = old is not None and same_inputs(old, current, _normal_config)
     if resume and old is not None and not same:
         keys = sorted(k for k in set(old) | set(current) if old.get(k) != current.get(k))
         raise UsageError(f"{path} holds another configuration (differs in {keys}): use another --out, "

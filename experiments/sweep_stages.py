@@ -14,8 +14,8 @@ per chunk would cost more than the training's evaluations."""
 from pathlib import Path
 
 from experiments import studies as studies_registry
-from experiments.sweep_plan import (EXPERT_SOURCES, FORMAT_VERSION, Plan, _check_config, _jsonable,
-                                    _normal_train_config, _same)
+from experiments.sweep_plan import (EXPERT_SOURCES, FORMAT_VERSION, Plan, check_config, jsonable,
+                                    normal_train_config, same_inputs)
 from uavjax import algorithms, report
 from uavjax.errors import UsageError
 from uavjax.io import atomic_write, file_digest, json_digest, read_json, write_json
@@ -48,7 +48,7 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
     from uavjax.runner import run_training
 
     config = plan.configs[alg]
-    inputs = _jsonable({"config": config.to_dict(), "seeds": list(plan.seeds), "expert_sha256": expert_sha,
+    inputs = jsonable({"config": config.to_dict(), "seeds": list(plan.seeds), "expert_sha256": expert_sha,
                         **({"grid": plan.grid.to_json()} if plan.grid is not None else {})})
     digest = json_digest(inputs)
     marker_path = _train_marker(plan, alg)
@@ -56,8 +56,8 @@ def train_stage(plan: Plan, alg: str, expert, expert_sha: str | None, resume: bo
     what = (f"train {algorithms.label(alg)}: {len(plan.seeds)} seed(s) x {config.episodes} episodes "
             f"({config.rounds} rounds of {config.num_envs} envs"
             + (f", after {config.bc_steps} behaviour-cloning steps" if config.uses_bc else "") + ")")
-    same = marker is not None and _same(
-        marker.get("inputs"), inputs, lambda d: {**d, "config": _normal_train_config(d["config"])})
+    same = marker is not None and same_inputs(
+        marker.get("inputs"), inputs, lambda d: {**d, "config": normal_train_config(d["config"])})
     if same and all(
             (plan.out / alg / f"seed_{s}" / "policy" / "policy.json").exists() for s in plan.seeds):
         stages.start(what + " — done already, skipped")
@@ -266,7 +266,7 @@ def _check_studies(plan: Plan, resume: bool) -> None:
         if old is None:
             continue
         old_args = old.get("args") if isinstance(old.get("args"), dict) else {}
-        if _jsonable(old_args) != _jsonable(args):
+        if jsonable(old_args) != jsonable(args):
             keys = sorted(k for k in set(old_args) | set(args) if old_args.get(k) != args.get(k))
             raise UsageError(f"{path} holds another configuration of the {name} study (differs in "
                              f"{keys}): use another --out, or --no-resume to redo everything in this "
@@ -333,7 +333,7 @@ def run_sweep(plan: Plan, *, resume: bool = True, progress: bool = True, figures
           + (f"; then the studies {', '.join(plan.studies)}" if plan.studies else ""), flush=True)
     for note in plan.notes:
         print(f"note: {note}", flush=True)
-    _check_config(plan, resume)
+    check_config(plan, resume)
     _check_studies(plan, resume)
     markers: dict[str, dict] = {}
     for alg in first:

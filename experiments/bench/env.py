@@ -125,7 +125,7 @@ def bench_numpy(batch: int, reps: int) -> dict:
     return {"steps": num_steps, "times": times, "cpu": cpu, "total": float(np.sum(total))}
 
 
-def _rate(batch: int, result: dict) -> tuple[float, float, float]:
+def steps_rate(batch: int, result: dict) -> tuple[float, float, float]:
     """Best and median wall-clock rate, and the best rate per CPU-second (all threads of the process:
     what one core delivers, less sensitive to other processes on the machine than wall time)."""
     n = batch * result["steps"]
@@ -181,10 +181,10 @@ def run(args: Options) -> int:
     print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for batch in args.batches:
         j = bench_jax(batch, args.reps, args.unroll)
-        j_best, j_med, j_cpu = _rate(batch, j)
+        j_best, j_med, j_cpu = steps_rate(batch, j)
         if d > 1 and batch % d == 0:
             sharded = bench_jax(batch, args.reps, args.unroll, devices=d)
-            s_best, s_med, _ = _rate(batch, sharded)
+            s_best, s_med, _ = steps_rate(batch, sharded)
             s_cell = f"{s_best:.3g} ({s_med:.3g})"
         else:
             s_best, s_cell = j_best, "-"
@@ -192,7 +192,7 @@ def run(args: Options) -> int:
             n_cell, ratio, s_ratio, n_cpu_cell = "-", "-", "-", "-"
         else:
             n = bench_numpy(batch, args.reps)
-            n_best, n_med, n_cpu = _rate(batch, n)
+            n_best, n_med, n_cpu = steps_rate(batch, n)
             n_cell, ratio = f"{n_best:.3g} ({n_med:.3g})", f"{j_best / n_best:.1f}x"
             s_ratio = f"{s_best / n_best:.1f}x"
             n_cpu_cell = f"{n_cpu:.3g}"

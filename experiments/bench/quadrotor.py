@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from experiments.bench.env import _rate, time_rollout
+from experiments.bench.env import steps_rate, time_rollout
 
 KP, KV, KA, KW = 4.0, 3.0, 100.0, 20.0   # 1/s², 1/s (position), 1/s², 1/s (attitude)
 A_MAX = 4.0                              # m/s², the law's largest commanded acceleration
@@ -212,16 +212,16 @@ def main(argv: list[str] | None = None) -> None:
     for config_name in args.config:
         for batch in args.batches:
             j = bench_jax(batch, args.reps, args.unroll, args.substeps, config_name)
-            j_best, j_med, j_cpu = _rate(batch, j)
+            j_best, j_med, j_cpu = steps_rate(batch, j)
             s_cell, s_best = "-", j_best
             if d > 1 and batch % d == 0:
                 s = bench_jax(batch, args.reps, args.unroll, args.substeps, config_name, devices=d)
-                s_best, s_med, _ = _rate(batch, s)
+                s_best, s_med, _ = steps_rate(batch, s)
                 s_cell = f"{s_best:.3g} ({s_med:.3g})"
             n_cell = ratio = n_cpu = "-"
             if not args.no_numpy:
                 n = bench_numpy(batch, args.reps, args.substeps)
-                n_best, n_med, n_c = _rate(batch, n)
+                n_best, n_med, n_c = steps_rate(batch, n)
                 n_cell, n_cpu = f"{n_best:.3g} ({n_med:.3g})", f"{n_c:.3g}"
                 ratio = f"{j_best / n_best:.0f}x / {s_best / n_best:.0f}x"
             print(f"| {config_name} | {batch} | {j_best:.3g} ({j_med:.3g}) | {s_cell} | {n_cell} | {ratio} "
