@@ -28,9 +28,7 @@ if __name__ == "__main__":
 import dataclasses
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
-
-import tyro
+from typing import Optional
 
 from experiments.cli import given, run_main
 from experiments.flags import EnvFlags

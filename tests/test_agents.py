@@ -7,7 +7,6 @@ import pytest
 from numpy_twins import (as_np, np_actor, np_critic, np_critic_inputs, np_critic_on, np_features,
                          np_policy)
 from uavjax.agents.td3 import Demonstrations, Transitions, bc_loss, make_agent
-from uavjax.config import TrainConfig
 from uavjax import presets
 
 

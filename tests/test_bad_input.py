@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 import uavjax.programs as prog
-from uavjax import experts, runner
+from uavjax import experts
 from uavjax.checkpoint import Checkpointer, CheckpointWriteError, ConfigMismatchError
 from uavjax.config import ConfigError, TrainConfig
 from uavjax.envs.uav_env import EnvConfig

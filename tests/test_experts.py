@@ -120,7 +120,6 @@ def test_the_ablation_takes_a_trained_policy_as_its_expert(tmp_path):
 
     from experiments.studies import ablation
     from uavjax.agents.td3 import make_agent
-    from uavjax.config import TrainConfig
     from uavjax.errors import UsageError
     from uavjax.policy import load_policy, save_policy
 

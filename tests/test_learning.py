@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from uavjax import experts
-from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.trainer import make_train
 from uavjax import presets

@@ -12,7 +12,6 @@ import pytest
 from experiments import matrix
 from uavjax import control, suite
 from uavjax.agents.td3 import make_agent
-from uavjax.config import TrainConfig
 from uavjax.envs import EnvConfig
 from uavjax.limit import optimal_control_limit
 from uavjax.policy import load_policy, save_policy

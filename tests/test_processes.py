@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from uavjax import load_policy
-from uavjax.config import TrainConfig
 from uavjax.envs.uav_env import EnvConfig
 from uavjax.processes import ProcessShare, share
 from uavjax.runner import run_training
