@@ -6,7 +6,7 @@ from __future__ import annotations
 from experiments.cli import config_flags
 from uavjax.config import TrainConfig
 from uavjax.envs.quadrotor_config import INITIAL_STATES as QUADROTOR_STARTS
-from uavjax.envs.quadrotor_config import REFERENCE_DISTRIBUTIONS, QuadrotorConfig
+from uavjax.envs.quadrotor_config import POSITION_COSTS, REFERENCE_DISTRIBUTIONS, QuadrotorConfig
 from uavjax.envs.uav_env import EnvConfig
 
 EnvOptions = config_flags(EnvConfig, "EnvOptions")
@@ -22,8 +22,10 @@ TrainFlags = config_flags(TrainConfig, "TrainFlags", optional=True, exclude=("al
 
 QuadrotorFlags = config_flags(
     QuadrotorConfig, "QuadrotorFlags", optional=True,
-    suffix=" (with --task quadrotor or quadrotor_randomized; not given: the preset's, see QuadrotorConfig)",
-    choices={"initial_state": QUADROTOR_STARTS, "reference_distribution": REFERENCE_DISTRIBUTIONS})
+    suffix=" (with --task quadrotor, quadrotor_randomized or quadrotor_recovery; not given: the preset's, "
+    "see QuadrotorConfig)",
+    choices={"initial_state": QUADROTOR_STARTS, "reference_distribution": REFERENCE_DISTRIBUTIONS,
+             "position_cost": POSITION_COSTS})
 """Every QuadrotorConfig field, optional (``experiments.train --task quadrotor``)."""
 
 __all__ = ["EnvFlags", "EnvOptions", "QuadrotorFlags", "TrainFlags", "TrainOptions"]

@@ -99,3 +99,16 @@ def test_train_task_recovery_selects_its_env_and_overlay():
     assert {k: getattr(config, k) for k in want} == want
     tracking = build_config(tyro.cli(Options, args=["--out", "x", "--algorithm", "td3", "--task", "quadrotor"]))
     assert tracking == presets.load("td3", "quadrotor")
+
+
+def test_distance_position_cost_is_the_norm_of_the_error():
+    squared = make_env("quadrotor_recovery")
+    distance = make_env("quadrotor_recovery", position_cost="distance", position_weight=3.0)
+    key = jax.random.PRNGKey(3)
+    action = np.full(4, 0.1, np.float32)
+    a, b = (env.step(env.reset(key), action) for env in (squared, distance))
+    e = np.asarray(a.pipeline_state.position, np.float64) - np.array([0.0, 0.0, 1.0])
+    d = np.linalg.norm(e)
+    assert 0.1 < d < 1.0 and float(a.done) == 0.0
+    # the same step; only the position term differs: -|e|² (weight 1) against -3 |e|
+    assert float(b.reward) - float(a.reward) == pytest.approx(d * d - 3.0 * d, abs=1e-5)

@@ -245,7 +245,9 @@ class QuadrotorEnv(Env):
         e_p = [y[i] - target[0][i] for i in range(3)]
         e_v = [y[3 + i] - target[1][i] for i in range(3)]
         dist2 = e_p[0] * e_p[0] + e_p[1] * e_p[1] + e_p[2] * e_p[2]
-        cost = cfg.position_weight * dist2 + cfg.velocity_weight * (
+        # "distance": the 1e-8 keeps the gradient of √ finite exactly on the target
+        position_term = dist2 if cfg.position_cost == "squared" else jnp.sqrt(dist2 + 1e-8)
+        cost = cfg.position_weight * position_term + cfg.velocity_weight * (
             e_v[0] * e_v[0] + e_v[1] * e_v[1] + e_v[2] * e_v[2])
         r = qd.rotation_components(*y[6:10])
         if cfg.attitude_weight > 0:

@@ -12,6 +12,7 @@ from uavjax.validation import PARAMETER_PAIRS, parameter_pairs
 
 INITIAL_STATES: tuple[str, ...] = ("reference", "rest", "random", "recovery")
 REFERENCE_DISTRIBUTIONS: tuple[str, ...] = ("none", "train")
+POSITION_COSTS: tuple[str, ...] = ("squared", "distance")
 
 
 def _check(ok: bool, field: str, value: Any, allowed: str) -> None:
@@ -51,6 +52,8 @@ class QuadrotorConfig:
         axis (m, m/s, rad, rad/s; ``"random"`` draws each rotation-vector component in ±tilt range).
       position_weight … action_rate_weight: weights of the cost ``|e_p|²``, ``|e_v|²``,
         ``1 - b₃·b̂₃,ref``, ``1 - cos ψ``, ``|u_t - u_{t-1}|²`` after the step (``reward = -cost``).
+      position_cost: ``"squared"`` (the term ``|e_p|²``) or ``"distance"`` (``|e_p|``, whose slope
+        stays ``position_weight`` near the target instead of vanishing).
       termination_penalty: subtracted from the reward of a terminating step.
       max_position_error: the episode terminates when ``|e_p|`` exceeds it (m).
       ground_height: ... or when the vehicle's z falls below it (m).
@@ -90,6 +93,7 @@ class QuadrotorConfig:
     attitude_weight: float = 0.02
     yaw_weight: float = 0.02
     action_rate_weight: float = 0.01
+    position_cost: str = "squared"
     termination_penalty: float = 10.0
     max_position_error: float = 1.0
     ground_height: float = 0.0
@@ -115,6 +119,8 @@ class QuadrotorConfig:
         set_("training_families", tuple(families))
         _check(self.reference_distribution in REFERENCE_DISTRIBUTIONS, "reference_distribution",
                self.reference_distribution, f"one of {REFERENCE_DISTRIBUTIONS}")
+        _check(self.position_cost in POSITION_COSTS, "position_cost", self.position_cost,
+               f"one of {POSITION_COSTS}")
         _check(self.initial_state in INITIAL_STATES, "initial_state", self.initial_state,
                f"one of {INITIAL_STATES}")
         for name in ("substeps", "episode_steps"):
@@ -260,5 +266,5 @@ RECOVERY_OVERRIDES: dict[str, Any] = dict(
 5 s from a start offset per axis by up to 0.5 m and 1 m/s, tilted by a rotation of up to 60° and
 spinning at up to 2 rad/s per axis; terminated 2 m away (the offsets alone reach 0.87 m)."""
 
-__all__ = ["FORCE_FIELDS", "INITIAL_STATES", "QuadrotorConfig", "RANDOMIZATION_FIELDS",
+__all__ = ["FORCE_FIELDS", "INITIAL_STATES", "POSITION_COSTS", "QuadrotorConfig", "RANDOMIZATION_FIELDS",
            "RANDOMIZED_OVERRIDES", "RECOVERY_OVERRIDES", "REFERENCE_DISTRIBUTIONS"]
