@@ -340,7 +340,8 @@ def print_recovery_scores(config: TrainConfig, result) -> None:
         who = f"seed {seed}" if run_id is None else f"{run_id} seed {seed}"
         print(f"{who}: recovery success {score['success_rate']:.3f} on {score['episodes']} starts, "
               f"{score['crashes']} crashes, median time to success "
-              f"{score['time_to_success']['median']:.2f} s")
+              f"{score['time_to_success']['median']:.2f} s, median final distance "
+              f"{score['final_distance_median']:.3f} m")
 
 
 def _join_cluster(options: Options) -> None:

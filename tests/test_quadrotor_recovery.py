@@ -60,6 +60,8 @@ def test_success_times_match_a_literal_numpy_reading_and_closed_forms():
     s = summary(got)
     assert (s["successes"], s["crashes"], s["episodes"]) == (4, 2, 8)
     assert s["time_to_success"]["max"] == pytest.approx(np.max(got["time"][got["success"]]))
+    flown = [d[-1] for d, w in zip(distance, want) if not w[1]]
+    assert s["final_distance_median"] == pytest.approx(float(np.median(flown)), rel=1e-6)
 
 
 def test_recovery_starts_cover_the_stated_ranges():

@@ -32,7 +32,8 @@ def success_times(distance: jax.Array, speed: jax.Array, height: jax.Array, term
     hover point, m; speed, m/s; height, m) and ``terminated`` (``(...)``, the env ended it early):
     ``success`` (bool), ``crashed`` (terminated or ever below ``ground_height``) and ``time`` (s,
     the first ``t ≤ by`` inside ``radius`` and under ``max_speed`` after which the distance stays
-    under ``hold_radius`` to the end; ``inf`` without success). Jittable."""
+    under ``hold_radius`` to the end; ``inf`` without success) and ``final_distance`` (the last
+    sample's, m). Jittable."""
     distance, speed, height = (jnp.asarray(x, jnp.float32) for x in (distance, speed, height))
     # stays[k]: every sample from k on within the hold radius (a reversed running minimum)
     inside = (distance < hold_radius).astype(jnp.int32)
@@ -43,19 +44,22 @@ def success_times(distance: jax.Array, speed: jax.Array, height: jax.Array, term
     crashed = (jnp.asarray(terminated) > 0) | jnp.any(height < ground_height, axis=-1)
     success = jnp.any(ok, axis=-1) & ~crashed
     time = jnp.where(success, jnp.argmax(ok, axis=-1).astype(jnp.float32) * dt, jnp.inf)
-    return {"success": success, "crashed": crashed, "time": time}
+    return {"success": success, "crashed": crashed, "time": time, "final_distance": distance[..., -1]}
 
 
 def summary(times: dict[str, Any]) -> dict[str, Any]:
-    """``success_rate``, ``successes``, ``crashes``, ``episodes`` and the time to success (s) over the
-    successful episodes (``mean``, ``median``, ``p95``, ``max``; NaN without any)."""
+    """``success_rate``, ``successes``, ``crashes``, ``episodes``, the time to success (s) over the
+    successful episodes (``mean``, ``median``, ``p95``, ``max``; NaN without any) and the median
+    final distance of the episodes that did not crash (m; NaN if all did)."""
     success = np.asarray(times["success"], bool)
     t = np.asarray(times["time"], np.float64)[success]
     stat = (lambda f: float(f(t))) if t.size else (lambda f: float("nan"))
+    flown = np.asarray(times["final_distance"], np.float64)[~np.asarray(times["crashed"], bool)]
     return {"success_rate": float(success.mean()), "successes": int(success.sum()),
             "crashes": int(np.asarray(times["crashed"]).sum()), "episodes": int(success.size),
             "time_to_success": {"mean": stat(np.mean), "median": stat(np.median),
-                                "p95": stat(lambda x: np.percentile(x, 95)), "max": stat(np.max)}}
+                                "p95": stat(lambda x: np.percentile(x, 95)), "max": stat(np.max)},
+            "final_distance_median": float(np.median(flown)) if flown.size else float("nan")}
 
 
 def recovery_score(env, init: PolicyInit, apply: PolicyApply, *, num_starts: int = 1000,
