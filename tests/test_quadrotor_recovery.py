@@ -104,7 +104,7 @@ def test_train_task_recovery_selects_its_env_and_overlay():
 
 
 def test_distance_position_cost_is_the_norm_of_the_error():
-    squared = make_env("quadrotor_recovery")
+    squared = make_env("quadrotor_recovery", position_weight=1.0)
     distance = make_env("quadrotor_recovery", position_cost="distance", position_weight=3.0)
     key = jax.random.PRNGKey(3)
     action = np.full(4, 0.1, np.float32)

@@ -261,10 +261,12 @@ correlation time."""
 RECOVERY_OVERRIDES: dict[str, Any] = dict(
     trajectory="hover", episode_steps=500, initial_state="recovery", initial_position_range=0.5,
     initial_velocity_range=1.0, initial_tilt_range=math.radians(60.0), initial_rate_range=2.0,
-    max_position_error=2.0)
+    max_position_error=2.0, position_weight=5.0, termination_penalty=500.0, privileged_observation=True)
 """The ``quadrotor_recovery`` preset (Learning to Fly's task): hold the hover point (0, 0, 1) m for
 5 s from a start offset per axis by up to 0.5 m and 1 m/s, tilted by a rotation of up to 60° and
-spinning at up to 2 rad/s per axis; terminated 2 m away (the offsets alone reach 0.87 m)."""
+spinning at up to 2 rad/s per axis; terminated 2 m away (the offsets alone reach 0.87 m). The
+position weight 5 and the crash penalty 500 keep a crash dearer than flying at the farthest start
+(γ 0.99: flying at cost c is worth -100 c); the critic reads the privileged extras."""
 
 __all__ = ["FORCE_FIELDS", "INITIAL_STATES", "POSITION_COSTS", "QuadrotorConfig", "RANDOMIZATION_FIELDS",
            "RANDOMIZED_OVERRIDES", "RECOVERY_OVERRIDES", "REFERENCE_DISTRIBUTIONS"]
