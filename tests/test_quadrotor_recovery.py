@@ -97,9 +97,11 @@ def test_train_task_recovery_selects_its_env_and_overlay():
     config = build_config(tyro.cli(Options, args=["--out", "x", "--algorithm", "td3", "--task",
                                                   "quadrotor_recovery"]))
     assert config.env == QUADROTOR_PRESETS["quadrotor_recovery"]
-    want = {**presets.preset_fields("td3", "quadrotor"), **presets.overlay_fields("recovery", "td3", "quadrotor")}
+    want = {**presets.preset_fields("td3", "quadrotor"),
+            **presets.overlay_fields("recovery", "td3", "quadrotor")}
     assert {k: getattr(config, k) for k in want} == want
-    tracking = build_config(tyro.cli(Options, args=["--out", "x", "--algorithm", "td3", "--task", "quadrotor"]))
+    tracking = build_config(tyro.cli(Options, args=["--out", "x", "--algorithm", "td3", "--task",
+                                                    "quadrotor"]))
     assert tracking == presets.load("td3", "quadrotor")
 
 

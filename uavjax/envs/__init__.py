@@ -26,7 +26,8 @@ register_environment("quadrotor", QuadrotorEnv)
 
 
 def make_env(name: str = "paper", **overrides):
-    """The preset ``name`` (``"paper"``, ``"quadrotor"``, ``"quadrotor_randomized"``, ``"quadrotor_recovery"``), fields overridden."""
+    """The preset ``name`` (``"paper"``, ``"quadrotor"``, ``"quadrotor_randomized"``,
+    ``"quadrotor_recovery"``), fields overridden."""
     if name in QUADROTOR_PRESETS:
         return make_quadrotor_env(name, **overrides)
     if name not in ENV_PRESETS:
