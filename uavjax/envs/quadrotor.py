@@ -104,20 +104,6 @@ def flat_attitude(acceleration: jax.Array, jerk: jax.Array, gravity: float | jax
     return jnp.stack([b1, b2, b3], axis=-1), omega, norm
 
 
-def _rotation_vector_quaternion(rv: jax.Array) -> jax.Array:
-    """Unit quaternion of a rotation vector (axis·angle), exact at 0."""
-    angle = jnp.linalg.norm(rv)
-    half = 0.5 * angle
-    # sin(θ/2)/θ, with its Taylor series near 0 (no 0/0)
-    k = jnp.where(angle > 1e-4, jnp.sin(half) / jnp.maximum(angle, 1e-4), 0.5 - angle**2 / 48)
-    return jnp.concatenate([jnp.cos(half)[None], k * rv])
-
-
-def _quaternion_product(a: jax.Array, b: jax.Array) -> jax.Array:
-    aw, av, bw, bv = a[0], a[1:], b[0], b[1:]
-    return jnp.concatenate([(aw * bw - jnp.dot(av, bv))[None], aw * bv + bw * av + jnp.cross(av, bv)])
-
-
 class QuadrotorEnv(Env):
     """Rigid-body quadrotor trajectory tracking in brax's ``Env`` API (see the module docstring)."""
 
@@ -328,7 +314,7 @@ class QuadrotorEnv(Env):
             u = jax.random.uniform(rng, (4, 3), minval=-1.0, maxval=1.0)
             p = p + cfg.initial_position_range * u[0]
             v = v + cfg.initial_velocity_range * u[1]
-            q = _quaternion_product(q, _rotation_vector_quaternion(cfg.initial_tilt_range * u[2]))
+            q = qd.quaternion_product(q, qd.rotation_vector_quaternion(cfg.initial_tilt_range * u[2]))
             omega = omega + cfg.initial_rate_range * u[3]
         elif cfg.initial_state == "recovery":
             box_key, ball_key = jax.random.split(rng)
@@ -336,7 +322,7 @@ class QuadrotorEnv(Env):
             p = p + cfg.initial_position_range * u[0]
             v = v + cfg.initial_velocity_range * u[1]
             omega = omega + cfg.initial_rate_range * u[2]
-            q = _quaternion_product(q, _rotation_vector_quaternion(
+            q = qd.quaternion_product(q, qd.rotation_vector_quaternion(
                 cfg.initial_tilt_range * uniform_ball(ball_key)))
         thrust = jnp.minimum(params.mass * accel / qd.NUM_MOTORS, params.max_thrust)
         return qd.QuadState.create(position=p, velocity=v, quaternion=q, body_rate=omega, thrust=thrust)

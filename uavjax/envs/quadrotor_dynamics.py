@@ -196,6 +196,21 @@ def rotation_components(qw, qx, qy, qz):
             2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))
 
 
+def rotation_vector_quaternion(rv: jax.Array) -> jax.Array:
+    """Unit quaternion of a rotation vector (axis·angle), exact at 0."""
+    angle = jnp.linalg.norm(rv)
+    half = 0.5 * angle
+    # sin(θ/2)/θ, with its Taylor series near 0 (no 0/0)
+    k = jnp.where(angle > 1e-4, jnp.sin(half) / jnp.maximum(angle, 1e-4), 0.5 - angle**2 / 48)
+    return jnp.concatenate([jnp.cos(half)[None], k * rv])
+
+
+def quaternion_product(a: jax.Array, b: jax.Array) -> jax.Array:
+    """The Hamilton product ``a ⊗ b`` of two (w, x, y, z) quaternions."""
+    aw, av, bw, bv = a[0], a[1:], b[0], b[1:]
+    return jnp.concatenate([(aw * bw - jnp.dot(av, bv))[None], aw * bv + bw * av + jnp.cross(av, bv)])
+
+
 def rotation_matrix(quaternion: jax.Array) -> jax.Array:
     """``(..., 3, 3)`` rotation (body → world) of unit quaternions ``(..., 4)`` = (w, x, y, z)."""
     q = jnp.asarray(quaternion)
@@ -314,5 +329,6 @@ def angular_momentum(state: QuadState, params: QuadParams) -> jax.Array:
 __all__ = ["ARM", "COMPONENTS", "GRAVITY", "VECTOR_FIELDS", "INERTIA", "MASS", "MAX_THRUST", "MOTOR_TIME_CONSTANT", "NUM_MOTORS",
            "QuadParams", "QuadState", "STATE_SIZE", "TORQUE_RATIO", "allocation_matrix",
            "angular_momentum", "assemble", "components", "from_components", "mixer_matrix",
-           "quaternion_from_rotation", "rotation_components", "rotation_matrix", "step",
+           "quaternion_from_rotation", "quaternion_product", "rotation_components", "rotation_matrix",
+           "rotation_vector_quaternion", "step",
            "step_components"]
