@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from test_export import policy_actions
 from uavjax import presets
 from uavjax.agents.td3 import make_agent
 from uavjax.envs.quadrotor_config import QuadrotorConfig
@@ -106,15 +107,6 @@ def _observations(policy) -> np.ndarray:
     return np.asarray(jax.jit(jax.vmap(episode))(keys))
 
 
-def _python_actions(policy, obs: np.ndarray) -> np.ndarray:
-    """``Policy.act`` step by step, the episodes as one batch."""
-    carry, actions = policy.reset(obs[:, 0]), []
-    for t in range(obs.shape[1]):
-        action, carry = policy.act(carry, obs[:, t])
-        actions.append(action)
-    return np.stack(actions, 1)
-
-
 def _c_actions(directory, obs: np.ndarray, action_size: int) -> np.ndarray:
     """The generated C, built with the test main, run on ``obs``."""
     (directory / "main.c").write_text(MAIN_C)
@@ -139,7 +131,7 @@ def exported(request, tmp_path_factory):
 def test_c_actions_equal_policy_act(exported):
     policy, _, directory = exported
     obs = _observations(policy)
-    want = _python_actions(policy, obs)
+    want = policy_actions(policy, obs)
     assert np.all(np.isfinite(obs)) and np.std(want) > 0.05  # actions that say something
     n = policy.actor_observation_size
     got = _c_actions(directory, obs[..., :n], policy.agent.action_size)  # the actor's part only
