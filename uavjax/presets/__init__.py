@@ -29,10 +29,15 @@ from uavjax.errors import ConfigError
 PRESET_DIR = Path(__file__).resolve().parent
 
 
+def _tuples(data: dict[str, Any]) -> dict[str, Any]:
+    """TOML's arrays as the tuples TrainConfig holds, in tables too."""
+    return {k: tuple(v) if isinstance(v, list) else _tuples(v) if isinstance(v, dict) else v
+            for k, v in data.items()}
+
+
 def _read(path: Path) -> dict[str, Any]:
     with open(path, "rb") as f:
-        data = tomllib.load(f)
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return _tuples(tomllib.load(f))
 
 
 def overlay_names(task: str = "paper") -> tuple[str, ...]:
@@ -63,8 +68,7 @@ def overlay_fields(name: str, algorithm: str, task: str = "paper") -> dict[str, 
     if unknown or len(tables) != len(data):
         raise ConfigError(f"{path}: only the tables [all] and [<algorithm>] are allowed, got "
                           f"{sorted(set(data) - {'all', *ALGORITHMS})}")
-    fields = {**tables.get("all", {}), **tables.get(algorithm, {})}
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}
+    return {**tables.get("all", {}), **tables.get(algorithm, {})}
 
 
 def load(algorithm: str = "td3_lstm_bc", task: str | None = None, *, env: Any = None,
